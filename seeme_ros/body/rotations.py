@@ -1,0 +1,131 @@
+"""Rotation conversions: thin wrappers over roma (torch, any batch shape) plus the few numpy helpers callers need.
+
+Conventions: axis-angle vectors in radians; quaternions (x, y, z, w) as in ROS and roma; the 6D representation is the
+first two *columns* of the rotation matrix, concatenated: ``[R[:, 0], R[:, 1]]`` (Zhou et al. 2019), decoded by
+Gram-Schmidt (``roma.special_gramschmidt``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import roma
+import torch
+
+
+def aa_to_mat(aa: torch.Tensor) -> torch.Tensor:
+    """Axis-angle (..., 3) -> rotation matrices (..., 3, 3)."""
+    return roma.rotvec_to_rotmat(aa)
+
+
+def mat_to_aa(mat: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) -> axis-angle (..., 3), angle in [0, pi]."""
+    return roma.rotmat_to_rotvec(mat)
+
+
+def mat_to_6d(mat: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) -> 6D (..., 6) = first column then second column."""
+    return mat[..., :, :2].transpose(-1, -2).reshape(*mat.shape[:-2], 6)
+
+
+def sixd_to_mat(x: torch.Tensor) -> torch.Tensor:
+    """6D (..., 6) laid out as in ``mat_to_6d`` -> rotation matrices (..., 3, 3) by Gram-Schmidt."""
+    cols = x.reshape(*x.shape[:-1], 2, 3).transpose(-1, -2)  # (..., 3, 2)
+    return roma.special_gramschmidt(cols, epsilon=1e-8)
+
+
+def quat_xyzw_to_mat(q: torch.Tensor) -> torch.Tensor:
+    """Quaternions (..., 4) xyzw (normalised here) -> rotation matrices (..., 3, 3)."""
+    return roma.unitquat_to_rotmat(roma.quat_normalize(q))
+
+
+def mat_to_quat_xyzw(mat: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) xyzw, sign chosen with w >= 0."""
+    q = roma.rotmat_to_unitquat(mat)
+    return torch.where(q[..., 3:] < 0, -q, q)
+
+
+# ---- numpy helpers (float64 inside; float32 inputs give float32 outputs, everything else float64) ----------------
+
+
+def _out_dtype(x: np.ndarray):
+    return np.float32 if x.dtype == np.float32 else np.float64
+
+
+def _np(fn, x) -> np.ndarray:
+    x = np.asarray(x)
+    return fn(torch.from_numpy(x.astype(np.float64))).numpy().astype(_out_dtype(x))
+
+
+def np_aa_to_mat(aa) -> np.ndarray:
+    return _np(aa_to_mat, aa)
+
+
+def np_mat_to_aa(mat) -> np.ndarray:
+    return _np(mat_to_aa, mat)
+
+
+def np_quat_xyzw_to_mat(q) -> np.ndarray:
+    return _np(quat_xyzw_to_mat, q)
+
+
+def np_mat_to_quat_xyzw(mat) -> np.ndarray:
+    return _np(mat_to_quat_xyzw, mat)
+
+
+def np_mat_to_6d(mat) -> np.ndarray:
+    return _np(mat_to_6d, mat)
+
+
+def np_sixd_to_mat(x) -> np.ndarray:
+    return _np(sixd_to_mat, x)
+
+
+def slerp_resample(times, rotvecs, new_times) -> np.ndarray:
+    """Resample a rotation track at ``new_times`` by geodesic (SLERP) interpolation on SO(3).
+
+    times (T,) strictly increasing; rotvecs (T, ..., 3) axis-angle; new_times (S,). Each output lies on the shortest
+    geodesic between the two bracketing samples, ``R = R_i exp(w log(R_i^T R_{i+1}))``; times outside
+    [times[0], times[-1]] take the first / last sample. Returns (S, ..., 3) axis-angle, float64 (float32 for float32
+    input).
+    """
+    times = np.asarray(times, np.float64)
+    new_times = np.asarray(new_times, np.float64)
+    rv = np.asarray(rotvecs)
+    if times.ndim != 1 or rv.shape[0] != times.shape[0] or rv.shape[-1] != 3:
+        raise ValueError(f"slerp_resample: times {times.shape} and rotvecs {rv.shape} do not match (T,), (T, ..., 3)")
+    if times.shape[0] > 1 and np.any(np.diff(times) <= 0):
+        raise ValueError("slerp_resample: times must be strictly increasing")
+    if times.shape[0] == 1:
+        return np.repeat(rv[:1], new_times.shape[0], axis=0).astype(_out_dtype(rv))
+    t = np.clip(new_times, times[0], times[-1])
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
+    w = (t - times[i]) / (times[i + 1] - times[i])
+    mats = aa_to_mat(torch.from_numpy(rv.astype(np.float64)))
+    r0, r1 = mats[i], mats[i + 1]
+    rel = mat_to_aa(r0.transpose(-1, -2) @ r1)  # (S, ..., 3), angle <= pi: the shortest arc
+    wt = torch.from_numpy(w).reshape((-1,) + (1,) * (rel.dim() - 1))
+    out = mat_to_aa(r0 @ aa_to_mat(rel * wt))
+    return out.numpy().astype(_out_dtype(rv))
+
+
+def yaw_matrix(yaw):
+    """Rotation(s) about +z by ``yaw`` radians: (...,) -> (..., 3, 3). Torch in -> torch out, else numpy float64."""
+    if isinstance(yaw, torch.Tensor):
+        c, s = torch.cos(yaw), torch.sin(yaw)
+        z, o = torch.zeros_like(yaw), torch.ones_like(yaw)
+        return torch.stack([c, -s, z, s, c, z, z, z, o], dim=-1).reshape(*yaw.shape, 3, 3)
+    yaw = np.asarray(yaw, np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    z, o = np.zeros_like(yaw), np.ones_like(yaw)
+    return np.stack([c, -s, z, s, c, z, z, z, o], axis=-1).reshape(yaw.shape + (3, 3))
+
+
+def yaw_of(mat):
+    """Heading about +z (radians) of each matrix's x axis (its first column) projected on the xy plane.
+
+    (..., 3, 3) -> (...,); torch or numpy like the input. Returns atan2(0, 0) = 0 when the x axis is vertical.
+    """
+    if isinstance(mat, torch.Tensor):
+        return torch.atan2(mat[..., 1, 0], mat[..., 0, 0])
+    mat = np.asarray(mat)
+    return np.arctan2(mat[..., 1, 0], mat[..., 0, 0])
