@@ -1,0 +1,234 @@
+"""seeme_node in this process, driven by real publishers on a SingleThreadedExecutor (loopback DDS, own domain).
+
+``Harness`` is shared with test_bad_input.py and test_lifecycle.py.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from seeme_msgs.msg import InteracteeBody, WearerEstimate
+from sensor_msgs.msg import Image, PointCloud2
+from test_stream import DT_NS, T0, UPRIGHT, tiny_checkpoint
+from visualization_msgs.msg import MarkerArray
+
+from seeme_ros.body.params import SmplSequence
+from seeme_ros.ros import conversions as cv
+from seeme_ros.ros import qos
+from seeme_ros.ros.diagnostics import values_of
+from seeme_ros.ros.node import PARAMS, SeemeNode
+
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "seeme_node.yaml"
+
+
+@pytest.fixture(scope="session")
+def ckpt(tmp_path_factory):
+    return tiny_checkpoint(tmp_path_factory.mktemp("node_ckpt") / "tiny")
+
+
+@pytest.fixture()
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+def node_params(ckpt, **extra) -> list[Parameter]:
+    values = {"checkpoint": str(ckpt), "num_inference_steps": 2, **extra}
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+class Harness:
+    """A driver node (publishers of every input, subscribers of every output) plus the node under test."""
+
+    def __init__(self, node):
+        self.node = node
+        self.drv = rclpy.create_node("test_driver")
+        d = self.drv
+        self.pub_image = d.create_publisher(Image, "/headset/image", qos.IMAGE)
+        self.pub_pose = d.create_publisher(PoseStamped, "/headset/pose", qos.POSE)
+        self.pub_body = d.create_publisher(InteracteeBody, "/interactee/body", qos.INTERACTEE)
+        self.pub_scene = d.create_publisher(PointCloud2, "/scene/points", qos.SCENE_LATCHED)
+        self.estimates: list[WearerEstimate] = []
+        self.joints: list[PoseArray] = []
+        self.markers: list[MarkerArray] = []
+        self.diags: list[DiagnosticArray] = []
+        d.create_subscription(WearerEstimate, "/wearer/estimate", self.estimates.append, qos.ESTIMATE)
+        d.create_subscription(PoseArray, "/wearer/joints", self.joints.append, qos.ESTIMATE)
+        d.create_subscription(MarkerArray, "/wearer/markers", self.markers.append, qos.MARKERS)
+        d.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, qos.DIAGNOSTICS)
+        self.ex = SingleThreadedExecutor()
+        self.ex.add_node(node)
+        self.ex.add_node(d)
+        self.frame = 0
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.005)
+
+    def spin_until(self, pred, timeout: float = 20.0) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred():
+                return True
+            self.ex.spin_once(timeout_sec=0.01)
+        return pred()
+
+    def wait_connected(self, timeout: float = 10.0) -> None:
+        subs = ("/headset/image", "/headset/pose", "/interactee/body")
+        assert self.spin_until(lambda: all(self.drv.count_subscribers(t) >= 1 for t in subs), timeout)
+        assert self.spin_until(lambda: self.drv.count_publishers("/wearer/estimate") >= 1, timeout)
+        self.spin_for(0.3)  # let matching settle on both sides
+
+    def stamp(self, i: int) -> int:
+        return T0 + i * DT_NS
+
+    def send_scene(self, n=2000, frame_id="world") -> None:
+        pts = np.random.default_rng(0).uniform([-4, -4, 0], [4, 4, 2.5], (n, 3))
+        self.pub_scene.publish(cv.xyz_to_cloud(pts, cv.make_header(self.stamp(0), frame_id)))
+
+    def body_msg(self, i: int, body_id="a", x=2.0, frame_id="world") -> InteracteeBody:
+        seq = SmplSequence(UPRIGHT[None], np.zeros((1, 23, 3)), [[x + 0.01 * i, 0.0, 1.0]])
+        m = InteracteeBody(body_id=body_id, confidence=0.9)
+        m.header = cv.make_header(self.stamp(i), frame_id)
+        m.smpl = cv.smpl_to_msg(seq, 0, m.header)
+        return m
+
+    def send_frame(self, i: int, image=True, pose=True, body=True) -> None:
+        t = self.stamp(i)
+        if pose:
+            ps = PoseStamped(header=cv.make_header(t, "world"), pose=cv.pose_to_msg([0.01 * i, 0, 1.6], [0, 0, 0, 1]))
+            self.pub_pose.publish(ps)
+        if body:
+            self.pub_body.publish(self.body_msg(i))
+        if image:
+            img = Image(header=cv.make_header(t, "headset_optical"), height=4, width=4, encoding="rgb8", step=12)
+            img.data = bytes(48)
+            self.pub_image.publish(img)
+
+    def stream_frames(self, n: int, start: int | None = None, period: float = 1 / 30, **kw) -> list[int]:
+        """Publish n frames at ``period``, spinning in between; returns their stamps."""
+        start = self.frame if start is None else start
+        stamps = []
+        for i in range(start, start + n):
+            self.send_frame(i, **kw)
+            stamps.append(self.stamp(i))
+            self.spin_for(period)
+        self.frame = start + n
+        return stamps
+
+    def last_diag(self) -> dict[str, str]:
+        mine = [s for d in self.diags for s in d.status if s.name.startswith(self.node.get_name())]
+        return values_of(mine[-1]) if mine else {}
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.shutdown()
+        self.node.destroy_node()
+        self.drv.destroy_node()
+
+
+@pytest.fixture()
+def harness(ros, ckpt):
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=2)))
+    yield h
+    h.close()
+
+
+def stamps_of(msgs) -> list[int]:
+    return [cv.stamp_to_ns(m.header.stamp) for m in msgs]
+
+
+def test_every_frame_gets_one_estimate(harness):
+    h = harness
+    assert h.node.core.configured and h.node.core.active
+    h.wait_connected()
+    h.send_scene()
+    h.spin_for(0.3)
+    sent = h.stream_frames(40)
+    assert h.spin_until(lambda: len(h.estimates) >= 40 - 1), h.node.core.stream.counters  # stride 2: the last may wait
+    h.spin_until(lambda: len(h.estimates) == 40 and len(h.joints) == 40, 1.0)  # joints follow each estimate
+    got = stamps_of(h.estimates)
+    assert got == sent[: len(got)] and len(got) >= 39, (len(got), h.node.core.stream.counters)
+    e = h.estimates[-1]
+    assert e.header.frame_id == "world" and len(e.joints) == 24 and len(e.joint_orientations) == 24
+    assert e.used_interactee and e.interactee_id == "a" and e.used_scene
+    assert e.latency_ms > 0 and np.isfinite([p.z for p in e.joints]).all()
+    assert len(h.joints) == len(h.estimates) and stamps_of(h.joints) == got
+    m = h.markers[-1].markers
+    assert [mk.id for mk in m] == [0, 1] and m[0].lifetime.nanosec == 500_000_000 and len(m[1].points) == 46
+    assert h.spin_until(lambda: "inference p95 (ms)" in h.last_diag(), 3.0)
+    d = h.last_diag()
+    for key in ("rate image (Hz)", "age pose (s)", "window fill", "latency p95 (ms)", "device", "checkpoint",
+                "dropped steps (superseded windows)", "used interactee", "used scene", "clock"):  # fmt: skip
+        assert key in d, key
+    assert d["clock"] == "image" and d["headset pose"] == "tracked" and d["window fill"] == "1.00"
+    assert float(d["rate image (Hz)"]) > 10
+
+
+def test_without_images_steps_on_interactee_stamps(ros, ckpt):
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, clock_timeout=0.2)))
+    try:
+        h.wait_connected()
+        h.spin_for(0.3)
+        sent = h.stream_frames(24, image=False, pose=False)
+        assert h.spin_until(lambda: len(h.estimates) >= 24)
+        assert stamps_of(h.estimates) == sent
+        n = len(h.diags)
+        assert h.spin_until(lambda: len(h.diags) > n, 3.0)  # a report after the last window
+        status = [s for d in h.diags for s in d.status][-1]
+        assert "interactee stamps" in status.message and "static camera" in status.message
+        assert h.last_diag()["headset pose"] == "static" and h.last_diag()["clock"] == "interactee"
+    finally:
+        h.close()
+
+
+def test_parameters_are_described_and_validated(harness):
+    node = harness.node
+    for p in PARAMS:
+        assert node.describe_parameter(p.name).description, p.name
+    bad = [
+        ("stride", 0), ("device", "tpu"), ("num_samples", 0), ("num_inference_steps", 5000), ("guidance_scale", -1.0),
+        ("interactee_timeout", 0.0), ("world_frame", ""), ("world_frame", "/world"), ("use_scene", "yes"),
+        ("checkpoint", "/nonexistent/ckpt"),
+    ]  # fmt: skip
+    for name, value in bad:
+        res = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not res.successful and res.reason, (name, value)
+    res = node.set_parameters([Parameter("stride", value=3)])[0]  # valid, but only read at start-up
+    assert not res.successful and "restart" in res.reason
+    res = node.set_parameters([Parameter("num_inference_steps", value=3)])[0]
+    assert res.successful and node.core.stream.cfg.num_inference_steps == 3
+    res = node.set_parameters([Parameter("use_scene", value=False)])[0]
+    assert res.successful and node.core.stream.cfg.use_scene is False
+
+
+def test_yaml_defaults_match_the_declared_parameters():
+    doc = yaml.safe_load(CONFIG.read_text())
+    for section in ("seeme_node", "seeme_lifecycle_node"):
+        values = doc[section]["ros__parameters"]
+        assert values == {p.name: p.default for p in PARAMS}, section
+
+
+def test_bad_checkpoint_keeps_node_up(ros, tmp_path):
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "config.json").write_text("{not json")
+    node = SeemeNode(parameter_overrides=[Parameter("checkpoint", value=str(broken))])
+    try:
+        assert not node.core.configured and "JSON" in node.core.config_error
+        d = node.core.diagnostics().status[0]
+        assert d.level == d.ERROR and "not configured" in d.message
+    finally:
+        node.shutdown()
+        node.destroy_node()

@@ -1,0 +1,248 @@
+"""The ROS-free sliding window (seeme_ros.stream) with a real, small, untrained Estimator.
+
+``tiny_checkpoint`` is also used by the node tests (they import it from here).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from seeme_ros.body import fk
+from seeme_ros.body.params import SmplSequence
+from seeme_ros.body.rotations import np_aa_to_mat, np_mat_to_aa
+from seeme_ros.metrics import accel_error
+from seeme_ros.stream import (
+    StreamConfig,
+    StreamWorker,
+    WindowStream,
+    _coverage,
+    _resample_body,
+    engagement_cost,
+)
+
+FPS = 30.0
+DT_NS = int(1e9 / FPS)
+T0 = 1_700_000_000 * 1_000_000_000
+UPRIGHT = np.array([np.pi / 2, 0.0, 0.0])  # SMPL body upright in a z-up world, facing -y
+
+
+def tiny_checkpoint(directory, frames: int = 16, seed: int = 0) -> Path:
+    """A real SEE-ME checkpoint with small layers and untrained weights (plumbing tests only)."""
+    from seeme_ros.model import ModelConfig, SeeMe
+    from seeme_ros.model.checkpoint import save_checkpoint
+    from seeme_ros.model.denoiser import DenoiserConfig
+    from seeme_ros.model.scene_encoder import SceneEncoderConfig
+    from seeme_ros.model.vae import VAEConfig
+    from seeme_ros.window import WindowConfig
+
+    torch.manual_seed(seed)
+    cfg = ModelConfig(
+        window=WindowConfig(frames=frames, fps=FPS, scene_points=64),
+        vae=VAEConfig(latent_dim=32, d_model=32, layers=1, heads=2, ff_dim=64, dropout=0.0),
+        denoiser=DenoiserConfig(d_model=32, layers=1, heads=2, ff_dim=64, dropout=0.0),
+        scene_encoder=SceneEncoderConfig(hidden=(16, 32)),
+    )
+    return save_checkpoint(Path(directory), SeeMe(cfg), {"note": "untrained, for tests"})
+
+
+@pytest.fixture(scope="module")
+def estimator(tmp_path_factory):
+    from seeme_ros.model.estimator import Estimator
+
+    return Estimator.from_checkpoint(tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny"))
+
+
+def body(x, y, yaw_facing=None) -> SmplSequence:
+    """Upright body at (x, y, 1.0); facing the world heading ``yaw_facing`` (default -y, i.e. UPRIGHT)."""
+    go = UPRIGHT if yaw_facing is None else facing(yaw_facing)
+    return SmplSequence(go[None], np.zeros((1, 23, 3)), [[x, y, 1.0]])
+
+
+def facing(yaw: float) -> np.ndarray:
+    rz = np_aa_to_mat(np.array([0.0, 0.0, yaw + np.pi / 2]))  # UPRIGHT faces -y = heading -pi/2
+    return np_mat_to_aa(rz @ np_aa_to_mat(UPRIGHT))
+
+
+def feed(stream, n, start=0, pose=True, bodies=None, period=1):
+    """Push n frames (and poses / interactee samples every ``period`` frames); return the jobs due."""
+    jobs = []
+    for i in range(start, start + n):
+        t = T0 + i * DT_NS
+        if pose:
+            stream.push_pose(t, [0.02 * i, 0.0, 1.6], [0, 0, 0, 1])
+        if bodies and i % period == 0:
+            for bid, b in bodies.items():
+                stream.push_interactee(t, bid, b)
+        job = stream.push_frame(t, arrival=time.monotonic())
+        if job is not None:
+            jobs.append(job)
+    return jobs
+
+
+def test_every_frame_gets_exactly_one_estimate(estimator):
+    s = WindowStream(StreamConfig(stride=3, num_inference_steps=2), estimator.window_cfg)
+    frames = []
+    for job in feed(s, 40, bodies={"a": body(2.0, 0.0)}):
+        frames += s.run(job, estimator).frames
+    # windows end at frames 15, 18, ..., 39: everything up to 39 is published once, in order
+    assert [f.index for f in frames] == list(range(40))
+    assert [f.stamp_ns for f in frames] == [T0 + i * DT_NS for i in range(40)]
+    assert all(f.joints.shape == (24, 3) and np.all(np.isfinite(f.joints)) for f in frames)
+    assert frames[-1].used_interactee and frames[-1].interactee_id == "a"
+    assert s.counters.frames_published == 40 and s.counters.frames_dropped == 0
+    # the published joints are FK of the published parameters, in the world frame
+    j, _ = fk.sequence_joints(frames[-1].smpl)
+    np.testing.assert_allclose(j[0], frames[-1].joints, atol=1e-4)
+
+
+def test_slerp_resampling_of_interactee():
+    """Rotations are interpolated on SO(3): half way between +3.0 rad and -3.0 rad about z is pi, not 0."""
+    times = np.array([0.0, 1.0])
+    seq = SmplSequence([[0, 0, 3.0], [0, 0, -3.0]], np.zeros((2, 23, 3)), [[0, 0, 0], [2, 0, 0]])
+    out = _resample_body(times, seq, np.array([0.5]))
+    angle = np.linalg.norm(out.global_orient[0])
+    assert abs(angle - np.pi) < 1e-3, out.global_orient
+    np.testing.assert_allclose(out.transl[0], [1, 0, 0])
+
+
+def test_coverage_marks_long_gaps_missing():
+    samples = np.array([0.0, 0.1, 0.2, 1.5, 1.6])
+    t = np.array([0.05, 0.2, 0.5, 0.9, 1.3, 1.55, 1.9, 2.5])
+    np.testing.assert_array_equal(_coverage(samples, t, 0.4), [1, 1, 1, 0, 1, 1, 1, 0])
+
+
+def test_interactee_missing_or_stale_runs_without_it(estimator):
+    cfg = StreamConfig(stride=4, num_inference_steps=2, interactee_timeout=0.3)
+    s = WindowStream(cfg, estimator.window_cfg)
+    jobs = feed(s, 16, bodies={"a": body(2.0, 0.0)})
+    r = s.run(jobs[-1], estimator)
+    assert r.used_interactee and r.interactee_id == "a"
+    jobs = feed(s, 12, start=16)  # no more samples: 0.4 s later the interactee is stale
+    r = s.run(jobs[-1], estimator)
+    assert not r.used_interactee and r.interactee_id == ""
+    assert all(not f.used_interactee and f.interactee_id == "" for f in r.frames)
+    s2 = WindowStream(StreamConfig(stride=4, num_inference_steps=2, use_interactee=False), estimator.window_cfg)
+    r = s2.run(feed(s2, 16, bodies={"a": body(2.0, 0.0)})[-1], estimator)
+    assert not r.used_interactee
+
+
+def test_most_engaged_body_is_picked(estimator):
+    cam, quat = np.array([0.0, 0.0, 1.6]), np.array([0, 0, 0, 1.0])  # looking along +x
+    near_facing = body(1.5, 0.0, yaw_facing=np.pi)  # in front, facing the camera
+    near_away = body(1.5, 0.3, yaw_facing=0.0)  # in front, back turned
+    behind = body(-1.0, 0.0, yaw_facing=0.0)  # closer, behind the camera
+    far = body(4.0, 0.0, yaw_facing=np.pi)
+    costs = {k: engagement_cost(cam, quat, b) for k, b in
+             dict(near_facing=near_facing, near_away=near_away, behind=behind, far=far).items()}  # fmt: skip
+    assert min(costs, key=costs.get) == "near_facing"
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    s.push_pose(T0, cam, quat)
+    bodies = {"away": near_away, "front": near_facing, "behind": behind}
+    r = s.run(feed(s, 20, pose=False, bodies=bodies)[-1], estimator)
+    assert r.interactee_id == "front" and r.pose_mode == "stale"
+
+
+def test_camera_frame_interactee_is_moved_to_world(estimator):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    yaw90 = [0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]  # headset looks along world +y
+    for i in range(16):
+        t = T0 + i * DT_NS
+        s.push_pose(t, [2.0, 3.0, 1.6], yaw90)
+        s.push_interactee(t, "a", SmplSequence([[0, 0, 0]], np.zeros((1, 23, 3)), [[1.5, 0.0, -0.6]]), True)
+        job = s.push_frame(t)
+    cam_pos, cam_quat, mode = s._camera(job)
+    bid, seq, valid = s._interactee(job, cam_pos, cam_quat)
+    assert mode == "tracked" and bid == "a" and valid.all()
+    np.testing.assert_allclose(seq.transl[-1], [2.0, 4.5, 1.0], atol=1e-5)
+    np.testing.assert_allclose(np_aa_to_mat(seq.global_orient[-1].astype(np.float64)),
+                               np_aa_to_mat(np.array([0, 0, np.pi / 2])), atol=1e-5)  # fmt: skip
+
+
+def test_no_pose_is_static_camera(estimator):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    r = s.run(feed(s, 16, pose=False)[-1], estimator)
+    assert r.pose_mode == "static" and len(r.frames) == 16
+
+
+def test_time_backwards_resets(estimator):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    jobs = feed(s, 20)
+    assert s.push_frame(T0 + 19 * DT_NS) is None and s.counters.duplicate_frames == 1
+    jobs2 = feed(s, 16, start=0)  # the bag looped
+    assert s.counters.resets == 1
+    assert len(jobs2) == 1 and jobs2[0].indices == list(range(16)) and jobs2[0].epoch == jobs[0].epoch + 1
+    stale = s.run(jobs[-1], estimator)  # a window of the old epoch publishes nothing
+    assert stale.stale and stale.frames == []
+    assert [f.index for f in s.run(jobs2[0], estimator).frames] == list(range(16))
+
+
+def test_scene_is_downsampled_cropped_and_used(estimator):
+    cfg = StreamConfig(stride=4, num_inference_steps=2, scene_max_points=5000)
+    s = WindowStream(cfg, estimator.window_cfg)
+    rng = np.random.default_rng(0)
+    s.set_scene(np.concatenate([rng.uniform([-3, -3, 0], [3, 3, 2.5], (60_000, 3)), [[500.0, 500.0, 0.0]]]))
+    r = s.run(feed(s, 16)[-1], estimator)
+    assert r.used_scene and all(f.used_scene for f in r.frames)
+    assert len(s._scene.prepared.points) <= 5000
+    s.clear_scene()
+    r = s.run(feed(s, 4, start=16)[-1], estimator)
+    assert not r.used_scene
+
+
+def test_worker_newest_wins_and_still_covers_every_frame(estimator):
+    """Frames arrive faster than windows finish: waiting windows are superseded, yet every frame is published."""
+    s = WindowStream(StreamConfig(stride=1, num_inference_steps=4, num_samples=2, publish_samples=True),
+                     estimator.window_cfg)  # fmt: skip
+    got, lock = [], threading.Lock()
+
+    def on_result(r):
+        with lock:
+            got.extend(r.frames)
+
+    w = StreamWorker(s, estimator, on_result)
+    try:
+        for job in feed(s, 60):
+            w.submit(job)
+            time.sleep(0.002)
+        assert w.wait_idle(60)
+    finally:
+        w.stop()
+    assert w.superseded > 0 and w.errors == 0
+    assert [f.index for f in got] == list(range(60)), s.counters
+    assert got[-1].samples is not None and len(got[-1].samples) == 2 and got[-1].joint_std.shape == (24,)
+
+
+def published_accel(estimator, warm_strength, blend_frames, n=76, stride=4):
+    s = WindowStream(StreamConfig(stride=stride, num_inference_steps=4, warm_strength=warm_strength,
+                                  blend_frames=blend_frames, seed=0), estimator.window_cfg)  # fmt: skip
+    frames = []
+    gt = []
+    for i in range(n):
+        t = T0 + i * DT_NS
+        s.push_pose(t, [0.02 * i, 0.0, 1.6], [0, 0, 0, 1])
+        s.push_interactee(t, "a", body(2.0 + 0.02 * i, 0.0))
+        gt.append(body(0.02 * i, 0.0, yaw_facing=0.0))
+        job = s.push_frame(t)
+        if job is not None:
+            frames += s.run(job, estimator).frames
+    pred = np.stack([f.joints for f in frames])
+    gts = SmplSequence(np.concatenate([g.global_orient for g in gt]), np.zeros((n, 23, 3)),
+                       np.concatenate([g.transl for g in gt]))  # fmt: skip
+    gt_j, _ = fk.sequence_joints(gts)
+    return accel_error(pred, gt_j)
+
+
+def test_warm_start_and_blending_lower_jitter(estimator, capsys):
+    independent = published_accel(estimator, 0.0, 0)
+    warm = published_accel(estimator, 0.5, 0)
+    warm_blend = published_accel(estimator, 0.5, 4)
+    with capsys.disabled():
+        print(f"\nacceleration error (x1000 per frame^2) over 76 frames, stride 4: independent {independent:.2f}, "
+              f"warm start {warm:.2f}, warm start + blending {warm_blend:.2f}")  # fmt: skip
+    assert warm_blend < independent
