@@ -1,0 +1,675 @@
+"""BVH motion capture -> SMPL-24 on the built-in skeleton (retargeting by inverse kinematics), and two-person pairs.
+
+Pipeline for one BVH file (CMU-style joint names, e.g. the CMU Graphics Lab database's cgspeed conversion):
+
+1. ``read_bvh``: hierarchy (joints, end sites, offsets, channels) and the motion table. Rotation channels compose in
+   the order they are listed (``Zrotation Yrotation Xrotation``: R = Rz Ry Rx, degrees); position channels replace the
+   joint's offset; a child's position is its parent's position plus the parent's global rotation times its offset.
+2. ``Bvh.forward``: global joint positions and rotations per frame, in the file's frame and units.
+3. World frame: BVH is y up; REP 103 is z up: ``(x, y, z) -> (x, -z, y)``, times ``scale`` (CMU: 0.0254 / 0.45 m per
+   unit). A calibration T-pose frame (CMU: frame 0) is dropped from the motion but used as the rest reference.
+4. Resampling to ``fps`` (30): joint positions linearly, rotations by SLERP.
+5. Retargeting (``retarget``): every SMPL joint takes the orientation of its BVH counterpart relative to the T-pose
+   (``G_smpl = M R_bvh(t) R_bvh(tpose)^T``, which is exact when the T-pose matches SMPL's rest T-pose) as the initial
+   guess; then the joint rotations and the root translation are fitted to the BVH joint positions with L-BFGS on
+   ``body.fk.BuiltinSkeleton`` (body height from the BVH: rest-pose head top to sole), with a weak pull towards the
+   initial rotations (it fixes bone twist, which positions do not determine, and the head orientation, which the
+   headset pose depends on) and a temporal smoothness term. The residual (mm, per joint and overall) is reported: the
+   built-in skeleton has fixed proportions, so a BVH skeleton with other proportions cannot be matched exactly.
+
+``load_bvh_pair`` turns two BVH files that share one world frame (a two-person capture) into an evaluation episode:
+both bodies on a common floor at z = 0, the wearer's headset pose from the wearer's fitted head joint
+(``body.frames.headset_pose_from_head``) and a flat-floor scene cloud.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from seeme_ros.body import frames
+from seeme_ros.body.fk import BuiltinSkeleton
+from seeme_ros.body.params import SmplSequence
+from seeme_ros.body.rotations import aa_to_mat, mat_to_aa, slerp_resample
+from seeme_ros.body.skeleton import (
+    HEAD,
+    JOINT_NAMES,
+    NUM_JOINTS,
+    PARENTS,
+    betas_for_height,
+)
+
+CMU_SCALE = 0.0254 / 0.45  # metres per CMU BVH unit (data README)
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # (x, y, z) -> (x, -z, y)
+
+# SMPL joint -> BVH joint whose position is the target and whose global rotation gives the initial orientation.
+# Positions: None = no position target (the joint is placed by its parents). Rotations: the BVH joint whose global
+# frame moves like the SMPL joint's (the segment from the joint to its child).
+CMU_POSITION_MAP: dict[str, str | None] = {
+    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
+    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": None, "left_ankle": "LeftFoot",
+    "right_ankle": "RightFoot", "spine3": "Spine1", "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
+    "neck": "Neck1", "left_collar": None, "right_collar": None, "head": "Head", "left_shoulder": "LeftArm",
+    "right_shoulder": "RightArm", "left_elbow": "LeftForeArm", "right_elbow": "RightForeArm",
+    "left_wrist": "LeftHand", "right_wrist": "RightHand", "left_hand": "LeftHandIndex1",
+    "right_hand": "RightHandIndex1",
+}  # fmt: skip
+CMU_ROTATION_MAP: dict[str, str] = {
+    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "LowerBack",
+    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine", "left_ankle": "LeftFoot",
+    "right_ankle": "RightFoot", "spine3": "Spine1", "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
+    "neck": "Neck1", "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
+    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand", "left_hand": "LeftHand",
+    "right_hand": "RightHand",
+}  # fmt: skip
+# Head top (for the body height: the first one present) and the lowest points of the feet (all present ones), by
+# name: CMU names, then SMPL joint names (a BVH exported from an SMPL-topology skeleton).
+_HEAD_TOP = ("Head_End", "Head", "head_End", "head")
+_FOOT_POINTS = ("LeftToeBase_End", "RightToeBase_End", "LeftToeBase", "RightToeBase", "LeftFoot", "RightFoot",
+                "left_foot_End", "right_foot_End", "left_foot", "right_foot", "left_ankle", "right_ankle")
+
+SMPL_IDENTITY_MAP: dict[str, str] = {n: n for n in JOINT_NAMES}  # a BVH of an SMPL-topology skeleton
+
+_AXES = {"X": 0, "Y": 1, "Z": 2}
+
+
+class BvhError(ValueError):
+    """The BVH text is malformed or lacks what the importer needs."""
+
+
+@dataclass
+class Bvh:
+    """A parsed BVH file. Joint arrays are in hierarchy order; end sites are joints named ``<parent>_End`` with no
+    channels. ``motion`` is (T, C) with the channels in file order."""
+
+    names: list[str]
+    parents: list[int]
+    offsets: np.ndarray  # (J, 3) file units
+    channels: list[list[str]]  # per joint, e.g. ["Xposition", ..., "Zrotation", ...]
+    frame_time: float  # seconds
+    motion: np.ndarray  # (T, C)
+    source: str = ""
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.motion.shape[0])
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise BvhError(f"{self.source or 'BVH'}: no joint named {name!r}") from None
+
+    def forward(self, motion: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Global positions (T, J, 3) in file units and global rotations (T, J, 3, 3), in the file's frame."""
+        m = self.motion if motion is None else np.asarray(motion, np.float64)
+        t = m.shape[0]
+        nj = len(self.names)
+        pos = np.zeros((t, nj, 3))
+        rot = np.zeros((t, nj, 3, 3))
+        col = 0
+        for j in range(nj):
+            local_pos = np.broadcast_to(self.offsets[j], (t, 3)).copy()
+            local_rot = np.broadcast_to(np.eye(3), (t, 3, 3)).copy()
+            for ch in self.channels[j]:
+                axis, kind = _AXES[ch[0].upper()], ch[1:].lower()
+                v = m[:, col]
+                col += 1
+                if kind == "position":
+                    local_pos[:, axis] = v
+                else:
+                    local_rot = local_rot @ _axis_rotation(axis, np.radians(v))
+            p = self.parents[j]
+            if p < 0:
+                pos[:, j], rot[:, j] = local_pos, local_rot
+            else:
+                pos[:, j] = pos[:, p] + np.einsum("tij,tj->ti", rot[:, p], local_pos)
+                rot[:, j] = rot[:, p] @ local_rot
+        return pos, rot
+
+    def rest_positions(self) -> np.ndarray:
+        """(J, 3) joint positions of the hierarchy's rest pose (all rotations zero, root at its offset)."""
+        pos = np.zeros((len(self.names), 3))
+        for j, p in enumerate(self.parents):
+            pos[j] = self.offsets[j] + (pos[p] if p >= 0 else 0.0)
+        return pos
+
+
+def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros(angle.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    out[..., axis, axis] = 1.0
+    out[..., i, i] = c
+    out[..., j, j] = c
+    out[..., i, j] = -s
+    out[..., j, i] = s
+    return out
+
+
+def parse_bvh(text: str, source: str = "") -> Bvh:
+    """Parse BVH text (any line endings)."""
+    where = source or "BVH"
+    tokens_by_line = [ln.split() for ln in text.replace("\r\n", "\n").replace("\r", "\n").split("\n")]
+    lines = [t for t in tokens_by_line if t]
+    if not lines or lines[0][0].upper() != "HIERARCHY":
+        raise BvhError(f"{where}: does not start with HIERARCHY")
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[list[float]] = []
+    channels: list[list[str]] = []
+    stack: list[int] = []
+    last = -1
+    i = 1
+    while i < len(lines) and lines[i][0].upper() != "MOTION":
+        tok = lines[i]
+        key = tok[0].upper()
+        if key in ("ROOT", "JOINT"):
+            if len(tok) < 2:
+                raise BvhError(f"{where}: {tok[0]} without a name")
+            if key == "ROOT" and stack:
+                raise BvhError(f"{where}: ROOT inside another joint")
+            names.append(tok[1])
+            parents.append(stack[-1] if stack else -1)
+            offsets.append([])
+            channels.append([])
+            last = len(names) - 1
+        elif key == "END":
+            if not stack:
+                raise BvhError(f"{where}: End Site outside a joint")
+            names.append(f"{names[stack[-1]]}_End")
+            parents.append(stack[-1])
+            offsets.append([])
+            channels.append([])
+            last = len(names) - 1
+        elif key == "{":
+            if last < 0:
+                raise BvhError(f"{where}: '{{' before any joint")
+            stack.append(last)
+        elif key == "}":
+            if not stack:
+                raise BvhError(f"{where}: unbalanced '}}'")
+            stack.pop()
+        elif key == "OFFSET":
+            try:
+                offsets[last] = [float(x) for x in tok[1:4]]
+            except (ValueError, IndexError):
+                raise BvhError(f"{where}: bad OFFSET line {' '.join(tok)!r}") from None
+            if len(offsets[last]) != 3:
+                raise BvhError(f"{where}: OFFSET needs 3 numbers: {' '.join(tok)!r}")
+        elif key == "CHANNELS":
+            n = int(tok[1])
+            ch = tok[2 : 2 + n]
+            if len(ch) != n or any(c[:1].upper() not in _AXES or c[1:].lower() not in ("position", "rotation")
+                                   for c in ch):  # fmt: skip
+                raise BvhError(f"{where}: bad CHANNELS line {' '.join(tok)!r}")
+            channels[last] = ch
+        else:
+            raise BvhError(f"{where}: unexpected line {' '.join(tok)!r} in HIERARCHY")
+        i += 1
+    if stack:
+        raise BvhError(f"{where}: hierarchy not closed")
+    if not names or parents[0] != -1:
+        raise BvhError(f"{where}: no ROOT joint")
+    if any(len(o) != 3 for o in offsets):
+        raise BvhError(f"{where}: a joint has no OFFSET")
+    if i >= len(lines):
+        raise BvhError(f"{where}: no MOTION section")
+    try:
+        n_frames = int(lines[i + 1][-1])
+        frame_time = float(lines[i + 2][-1])
+    except (IndexError, ValueError):
+        raise BvhError(f"{where}: MOTION needs 'Frames: N' and 'Frame Time: dt'") from None
+    if frame_time <= 0:
+        raise BvhError(f"{where}: Frame Time must be > 0, got {frame_time}")
+    n_ch = sum(len(c) for c in channels)
+    rows = lines[i + 3 :]
+    if len(rows) != n_frames:
+        raise BvhError(f"{where}: 'Frames: {n_frames}' but {len(rows)} motion lines")
+    try:
+        motion = np.array([[float(x) for x in r] for r in rows], np.float64).reshape(n_frames, -1)
+    except ValueError:
+        bad = next(k for k, r in enumerate(rows) if len(r) != n_ch or not _numeric(r))
+        raise BvhError(f"{where}: motion line {bad} is not {n_ch} numbers") from None
+    if motion.shape[1] != n_ch:
+        raise BvhError(f"{where}: motion lines have {motion.shape[1]} values, the hierarchy has {n_ch} channels")
+    if not np.all(np.isfinite(motion)):
+        raise BvhError(f"{where}: motion has non-finite values")
+    return Bvh(names, parents, np.asarray(offsets, np.float64), channels, frame_time, motion, source)
+
+
+def _numeric(row) -> bool:
+    try:
+        [float(x) for x in row]
+    except ValueError:
+        return False
+    return True
+
+
+def read_bvh(path) -> Bvh:
+    path = Path(path)
+    return parse_bvh(path.read_text(encoding="utf-8", errors="strict"), str(path))
+
+
+# ---- world frame, resampling -------------------------------------------------------------------------------------
+
+
+def resample_times(num_frames: int, fps_in: float, fps_out: float) -> np.ndarray:
+    """Output sample times (s) from 0 to the last input frame, at ``fps_out``."""
+    duration = (num_frames - 1) / fps_in
+    n = int(math.floor(duration * fps_out + 1e-6)) + 1
+    return np.arange(n) / fps_out
+
+
+def _resample_positions(pos: np.ndarray, t_in: np.ndarray, t_out: np.ndarray) -> np.ndarray:
+    flat = pos.reshape(pos.shape[0], -1)
+    out = np.stack([np.interp(t_out, t_in, flat[:, k]) for k in range(flat.shape[1])], axis=-1)
+    return out.reshape((t_out.shape[0],) + pos.shape[1:])
+
+
+def _resample_rotations(rot: np.ndarray, t_in: np.ndarray, t_out: np.ndarray) -> np.ndarray:
+    rv = mat_to_aa(torch.from_numpy(rot)).numpy()
+    return aa_to_mat(torch.from_numpy(slerp_resample(t_in, rv, t_out))).numpy()
+
+
+@dataclass
+class BvhMotion:
+    """A BVH performance in the z-up world frame (metres), resampled: what retargeting fits to."""
+
+    names: list[str]
+    fps: float
+    positions: np.ndarray  # (T, J, 3) world, metres
+    rotations: np.ndarray  # (T, J, 3, 3) global joint rotations, world
+    reference_rotations: np.ndarray  # (J, 3, 3) global rotations of the rest reference (T-pose), BVH frame
+    rest_height_m: float  # standing height of the BVH body, head top to sole, metres
+    source: str = ""
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise BvhError(f"{self.source or 'BVH'}: no joint named {name!r}") from None
+
+
+def bvh_to_world(
+    bvh: Bvh, scale: float = CMU_SCALE, fps: float = 30.0, tpose_frame: int | None = 0
+) -> BvhMotion:
+    """Global joints of a BVH in the z-up world (metres), resampled to ``fps``.
+
+    tpose_frame: index of a calibration T-pose frame (CMU: 0) that is removed from the motion and used as the rest
+    reference of the retargeting; None keeps every frame and uses the hierarchy's zero-rotation rest pose.
+    """
+    pos, rot = bvh.forward()
+    if tpose_frame is not None:
+        if not 0 <= tpose_frame < bvh.num_frames:
+            raise BvhError(f"{bvh.source}: T-pose frame {tpose_frame} outside 0..{bvh.num_frames - 1}")
+        ref_rot = rot[tpose_frame]
+        keep = np.ones(bvh.num_frames, bool)
+        keep[tpose_frame] = False
+        pos, rot = pos[keep], rot[keep]
+    else:
+        ref_rot = np.broadcast_to(np.eye(3), rot.shape[1:]).copy()
+    if pos.shape[0] < 2:
+        raise BvhError(f"{bvh.source}: needs at least 2 motion frames, has {pos.shape[0]}")
+    M = Y_UP_TO_Z_UP
+    pos_w = np.einsum("ij,tkj->tki", M, pos) * scale
+    rot_w = M @ rot
+    t_in = np.arange(pos.shape[0]) * bvh.frame_time
+    t_out = resample_times(pos.shape[0], bvh.fps, fps)
+    pos_w = _resample_positions(pos_w, t_in, t_out)
+    rot_w = _resample_rotations(rot_w, t_in, t_out)
+    return BvhMotion(list(bvh.names), float(fps), pos_w, rot_w, ref_rot, rest_height(bvh, scale), bvh.source)
+
+
+def rest_height(bvh: Bvh, scale: float = CMU_SCALE) -> float:
+    """Standing height (m) of the BVH body: rest-pose head top (end site above the head) to the lowest foot point.
+
+    The rest pose is y up. No sole thickness is added: a BVH foot end site marks the toe tip at the sole.
+    """
+    rest = bvh.rest_positions()
+    top = next((n for n in _HEAD_TOP if n in bvh.names), None)
+    feet = [n for n in _FOOT_POINTS if n in bvh.names]
+    if top is None or not feet:
+        raise BvhError(f"{bvh.source}: needs a head joint ({'/'.join(_HEAD_TOP)}) and foot joints to measure height")
+    low = min(rest[bvh.index(n), 1] for n in feet)
+    return float((rest[bvh.index(top), 1] - low) * scale)
+
+
+# ---- retargeting -------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class RetargetResult:
+    seq: SmplSequence  # world, fps of the motion
+    joints: np.ndarray  # (T, 24, 3) fitted joints (world)
+    target: np.ndarray  # (T, 24, 3) BVH target positions (NaN where a joint has no target)
+    height_m: float
+    residual_mm: float  # mean over frames and targeted joints of |fitted - target|
+    residual_per_joint_mm: dict[str, float] = field(default_factory=dict)
+    residual_p95_mm: float = 0.0
+    iterations: int = 0
+    masked_targets: int = 0  # (frame, joint) targets dropped as capture glitches (see ``retarget``)
+
+    def summary(self) -> str:
+        worst = sorted(self.residual_per_joint_mm.items(), key=lambda kv: -kv[1])[:3]
+        return (
+            f"height {self.height_m:.2f} m, IK residual {self.residual_mm:.1f} mm mean / {self.residual_p95_mm:.1f} mm "
+            "p95 (worst: " + ", ".join(f"{k} {v:.0f}" for k, v in worst) + f"), {self.masked_targets} glitch targets "
+            "dropped"
+        )
+
+
+def _initial_rotations(motion: BvhMotion, rotation_map: dict[str, str]) -> np.ndarray:
+    """(T, 24, 3, 3) SMPL global rotations (world) from the BVH joints' rotations relative to the rest reference.
+
+    The SMPL canonical frame (y up, facing +z, left +x) is the BVH rest frame, so a joint whose BVH global rotation is
+    ``R_ref`` in the T-pose and ``M R(t)`` in the world later has the SMPL global rotation ``M R(t) R_ref^T``."""
+    out = np.zeros((motion.positions.shape[0], NUM_JOINTS, 3, 3))
+    for j, name in enumerate(JOINT_NAMES):
+        b = motion.index(rotation_map[name])
+        out[:, j] = motion.rotations[:, b] @ motion.reference_rotations[b].T
+    return out
+
+
+def _local_from_global(glob: np.ndarray) -> np.ndarray:
+    local = glob.copy()
+    for j in range(1, NUM_JOINTS):
+        local[:, j] = np.swapaxes(glob[:, PARENTS[j]], -1, -2) @ glob[:, j]
+    return local
+
+
+def retarget(
+    motion: BvhMotion,
+    height_m: float | None = None,
+    position_map: dict[str, str | None] | None = None,
+    rotation_map: dict[str, str] | None = None,
+    iterations: int = 150,
+    rotation_weight: float = 0.02,
+    smooth_weight: float = 0.01,
+    max_speed: float = 8.0,
+    max_accel: float = 150.0,
+) -> RetargetResult:
+    """Fit the built-in SMPL skeleton to a BVH motion (see the module docstring). Deterministic (float64, L-BFGS).
+
+    Loss per frame: mean squared position error (m^2) over the targeted joints + ``rotation_weight`` x mean squared
+    chordal distance of each joint's global rotation to its initial (BVH-derived) rotation + ``smooth_weight`` x mean
+    squared frame-to-frame change of the body-pose rotations (axis-angle, rad^2). The root is not smoothed: a
+    smoothness term on it biases the first and last frames towards their neighbours.
+
+    Capture glitches: a target moving faster than ``max_speed`` (m/s) into or out of a frame, or accelerating faster
+    than ``max_accel`` (m/s^2, second difference) at it (one-frame jumps like the foot-rotation glitches noted for CMU
+    22_14 / 23_14), is dropped at that frame, and so is the rotation prior of that joint and its parent there;
+    smoothness then carries the fit through. Dropped targets are counted in
+    ``masked_targets`` and excluded from the residual.
+    """
+    pmap = CMU_POSITION_MAP if position_map is None else position_map
+    rmap = CMU_ROTATION_MAP if rotation_map is None else rotation_map
+    height = motion.rest_height_m if height_m is None else float(height_m)
+    betas = betas_for_height(height)
+    targeted = [j for j, n in enumerate(JOINT_NAMES) if pmap.get(n)]
+    target = np.full((motion.positions.shape[0], NUM_JOINTS, 3), np.nan)
+    for j in targeted:
+        target[:, j] = motion.positions[:, motion.index(pmap[JOINT_NAMES[j]])]
+
+    n_t = motion.positions.shape[0]
+    step = np.zeros((n_t + 1, NUM_JOINTS))
+    if n_t > 1:
+        step[1:-1] = np.linalg.norm(np.diff(np.nan_to_num(target), axis=0), axis=-1) * motion.fps
+    glitch = np.maximum(step[:-1], step[1:]) > max_speed  # (T, 24): fast into or out of the frame
+    if n_t > 2:
+        acc = np.linalg.norm(np.diff(np.nan_to_num(target), 2, axis=0), axis=-1) * motion.fps**2
+        glitch[1:-1] |= acc > max_accel
+    w_pos = (~glitch[:, targeted]).astype(np.float64)
+    w_rot = np.ones((n_t, NUM_JOINTS))
+    for j in targeted:
+        w_rot[glitch[:, j], j] = 0.0
+        if PARENTS[j] >= 0:
+            w_rot[glitch[:, j], PARENTS[j]] = 0.0
+
+    init_glob = _initial_rotations(motion, rmap)
+    init_local = _local_from_global(init_glob)
+    body = BuiltinSkeleton()
+    dt = torch.float64
+    aa = mat_to_aa(torch.from_numpy(init_local)).to(dt).clone().requires_grad_(True)  # (T, 24, 3)
+    tr = torch.from_numpy(np.nan_to_num(target[:, 0])).to(dt).clone().requires_grad_(True)
+    be = torch.from_numpy(betas.astype(np.float64))
+    tgt = torch.from_numpy(np.nan_to_num(target[:, targeted])).to(dt)
+    glob0 = torch.from_numpy(init_glob).to(dt)
+    idx = torch.as_tensor(targeted)
+    wp = torch.from_numpy(w_pos)
+    wr = torch.from_numpy(w_rot)
+    opt = torch.optim.LBFGS([aa, tr], lr=1.0, max_iter=iterations, history_size=50, line_search_fn="strong_wolfe",
+                            tolerance_grad=1e-10, tolerance_change=1e-14)  # fmt: skip
+    n_eval = [0]
+
+    def loss_fn():
+        opt.zero_grad()
+        joints, rots = body.forward(aa[:, 0], aa[:, 1:], tr, be)
+        pos = ((joints[:, idx] - tgt).pow(2).sum(-1) * wp).sum() / wp.sum().clamp(min=1.0)
+        rot = ((rots - glob0).pow(2).sum((-1, -2)) * wr).mean()
+        smooth = aa.new_zeros(())
+        if aa.shape[0] > 1:
+            smooth = (aa[1:, 1:] - aa[:-1, 1:]).pow(2).sum(-1).mean()
+        loss = pos + rotation_weight * rot + smooth_weight * smooth
+        loss.backward()
+        n_eval[0] += 1
+        return loss
+
+    opt.step(loss_fn)
+    with torch.no_grad():
+        joints, _ = body.forward(aa[:, 0], aa[:, 1:], tr, be)
+    joints = joints.numpy()
+    err = np.linalg.norm(joints[:, targeted] - target[:, targeted], axis=-1) * 1000.0  # (T, n)
+    err = np.where(w_pos > 0, err, np.nan)
+    a = aa.detach().numpy()
+    seq = SmplSequence(a[:, 0], a[:, 1:], tr.detach().numpy(), betas, "neutral").validate()
+    return RetargetResult(
+        seq=seq,
+        joints=joints.astype(np.float32),
+        target=target.astype(np.float32),
+        height_m=height,
+        residual_mm=float(np.nanmean(err)),
+        residual_per_joint_mm={JOINT_NAMES[j]: float(np.nanmean(err[:, k])) for k, j in enumerate(targeted)},
+        residual_p95_mm=float(np.nanpercentile(err, 95)),
+        iterations=n_eval[0],
+        masked_targets=int((w_pos == 0).sum()),
+    )
+
+
+@dataclass
+class BvhPerson:
+    name: str
+    motion: BvhMotion
+    fit: RetargetResult
+
+
+def joint_maps(names) -> tuple[dict[str, str | None], dict[str, str]]:
+    """(position map, rotation map) for a BVH's joint names: SMPL joint names map to themselves when all 24 are
+    present, otherwise the CMU names are required."""
+    names = set(names)
+    if all(n in names for n in JOINT_NAMES):
+        return dict(SMPL_IDENTITY_MAP), dict(SMPL_IDENTITY_MAP)
+    needed = {v for v in CMU_POSITION_MAP.values() if v} | set(CMU_ROTATION_MAP.values())
+    missing = sorted(needed - names)
+    if missing:
+        raise BvhError(f"BVH joints are neither the SMPL names nor CMU-style names: missing {missing}")
+    return dict(CMU_POSITION_MAP), dict(CMU_ROTATION_MAP)
+
+
+def load_bvh_person(
+    path, fps: float = 30.0, scale: float = CMU_SCALE, tpose_frame: int | None = 0, iterations: int = 150
+) -> BvhPerson:
+    """Read, convert and retarget one BVH file (CMU or SMPL joint names, see ``joint_maps``)."""
+    bvh = read_bvh(path)
+    try:
+        pmap, rmap = joint_maps(bvh.names)
+    except BvhError as exc:
+        raise BvhError(f"{path}: {exc}") from None
+    motion = bvh_to_world(bvh, scale=scale, fps=fps, tpose_frame=tpose_frame)
+    return BvhPerson(Path(path).stem, motion, retarget(motion, position_map=pmap, rotation_map=rmap,
+                                                       iterations=iterations))
+
+
+# ---- two-person pairs -> evaluation episode ----------------------------------------------------------------------
+
+
+def floor_height(joints: np.ndarray, height_m: float) -> float:
+    """Floor z estimated from fitted built-in joints (T, 24, 3): the 5th percentile over frames of the lowest sole
+    point (``data.motion.sole_heights``: heels below the ankles, balls of the feet below the foot joints)."""
+    from seeme_ros.data.motion import sole_heights
+
+    return float(np.percentile(sole_heights(np.asarray(joints, np.float64), height_m).min(axis=1), 5))
+
+
+def flat_floor_points(center_xy: np.ndarray, half_extent: float, spacing: float, z: float = 0.0,
+                      seed: int = 0) -> np.ndarray:  # fmt: skip
+    """(N, 3) float32 points on the plane z = ``z``: a jittered grid of ``spacing`` over a square of half-size
+    ``half_extent`` around ``center_xy`` (deterministic for a seed)."""
+    rng = np.random.default_rng(seed)
+    g = np.arange(-half_extent, half_extent + 1e-9, spacing)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    xy = np.stack([xx.ravel(), yy.ravel()], -1) + rng.uniform(-0.5, 0.5, (xx.size, 2)) * spacing
+    xy += np.asarray(center_xy, np.float64)[:2]
+    return np.concatenate([xy, np.full((xy.shape[0], 1), z)], axis=1).astype(np.float32)
+
+
+@dataclass
+class BvhPair:
+    """A two-person BVH capture as an evaluation episode (fields follow ``data.synthetic.Episode``)."""
+
+    fps: float
+    wearer: SmplSequence
+    interactee: SmplSequence
+    camera_pos: np.ndarray  # (T, 3)
+    camera_quat: np.ndarray  # (T, 4) xyzw
+    scene_points: np.ndarray  # (N, 3) float32, the flat floor
+    scenario: str
+    seed: int
+    wearer_fit: RetargetResult
+    interactee_fit: RetargetResult
+    floor_z_removed: float  # the estimated floor height subtracted from both bodies
+
+    def __len__(self) -> int:
+        return len(self.wearer)
+
+
+def load_bvh_pair(path_a, path_b, wearer: str = "B", fps: float = 30.0, scale: float = CMU_SCALE,
+                  tpose_frame: int | None = 0, iterations: int = 150, floor_spacing: float = 0.05,
+                  floor_margin: float = 4.0) -> BvhPair:  # fmt: skip
+    """Two BVH files sharing one world frame -> an episode with ``wearer`` ("A" or "B") wearing the headset.
+
+    Both bodies move by the same vertical offset so that the floor (estimated from both bodies' soles) is z = 0; the
+    scene is that floor, sampled every ``floor_spacing`` m up to ``floor_margin`` m around both people's paths.
+    The two files are cut to the shorter one's length.
+    """
+    if wearer not in ("A", "B"):
+        raise ValueError(f"wearer must be 'A' or 'B', not {wearer!r}")
+    a = load_bvh_person(path_a, fps, scale, tpose_frame, iterations)
+    b = load_bvh_person(path_b, fps, scale, tpose_frame, iterations)
+    n = min(len(a.fit.seq), len(b.fit.seq))
+    floor = min(floor_height(a.fit.joints[:n], a.fit.height_m), floor_height(b.fit.joints[:n], b.fit.height_m))
+    shift = np.array([0.0, 0.0, -floor])
+    w, i = (b, a) if wearer == "B" else (a, b)
+    w_seq = frames.sequence_to_frame(w.fit.seq[:n], np.eye(3), shift)
+    i_seq = frames.sequence_to_frame(i.fit.seq[:n], np.eye(3), shift)
+    w_fit, i_fit = _shifted(w.fit, n, shift), _shifted(i.fit, n, shift)
+    _, w_rots = _fk(w_seq)
+    cam_pos, cam_quat = frames.headset_pose_from_head(w_fit.joints[:, HEAD], w_rots[:, HEAD])
+    paths = np.concatenate([w_fit.joints[:, 0, :2], i_fit.joints[:, 0, :2]])
+    center = (paths.min(0) + paths.max(0)) / 2.0
+    half = float(np.max(paths.max(0) - paths.min(0)) / 2.0 + floor_margin)
+    scene = flat_floor_points(center, half, floor_spacing)
+    return BvhPair(
+        fps=float(fps), wearer=w_seq, interactee=i_seq, camera_pos=cam_pos.astype(np.float32),
+        camera_quat=cam_quat.astype(np.float32), scene_points=scene,
+        scenario=f"bvh:{a.name}+{b.name}:wearer={w.name}", seed=0, wearer_fit=w_fit, interactee_fit=i_fit,
+        floor_z_removed=floor,
+    )  # fmt: skip
+
+
+def _fk(seq: SmplSequence):
+    from seeme_ros.body.fk import sequence_joints
+
+    return sequence_joints(seq)
+
+
+def _shifted(fit: RetargetResult, n: int, shift: np.ndarray) -> RetargetResult:
+    return RetargetResult(
+        seq=frames.sequence_to_frame(fit.seq[:n], np.eye(3), shift),
+        joints=(fit.joints[:n] + shift).astype(np.float32),
+        target=(fit.target[:n] + shift).astype(np.float32),
+        height_m=fit.height_m,
+        residual_mm=fit.residual_mm,
+        residual_per_joint_mm=dict(fit.residual_per_joint_mm),
+        residual_p95_mm=fit.residual_p95_mm,
+        iterations=fit.iterations,
+        masked_targets=fit.masked_targets,
+    )
+
+
+
+# ---- export ------------------------------------------------------------------------------------------------------
+
+
+def smpl_to_bvh(seq: SmplSequence, fps: float, scale: float = 0.01, tpose_frame: bool = True,
+                tpose_root=(0.0, 100.0, 0.0), newline: str = "\n") -> str:  # fmt: skip
+    """BVH text of a built-in-skeleton SMPL sequence (world, z up): SMPL joint names and tree, the built-in rest
+    offsets for ``betas`` (file units = metres / ``scale``, y up), ZYX Euler channels, optionally a zero-rotation
+    T-pose as frame 0, and end sites at the head top and under the toes. ``read_bvh`` + ``load_bvh_person`` read it
+    back onto the same skeleton (``joint_maps`` recognises the SMPL names)."""
+    from scipy.spatial.transform import Rotation
+
+    from seeme_ros.body import skeleton as sk
+    from seeme_ros.body.rotations import np_aa_to_mat
+
+    h = float(sk.height_from_betas(seq.betas))
+    rest = sk.rest_joints(h) / scale
+    children = {j: [c for c in range(NUM_JOINTS) if PARENTS[c] == j] for j in range(NUM_JOINTS)}
+    sole = float(sk.REST_JOINT_FRACTIONS[sk.JOINT_INDEX["left_foot"], 1] + sk.PELVIS_HEIGHT_FRACTION) * h
+    ends = {
+        sk.JOINT_INDEX["head"]: (0.0, float(sk.head_top_above_head(h)) / scale, 0.0),
+        sk.JOINT_INDEX["left_foot"]: (0.0, -sole / scale, 0.02 / scale),
+        sk.JOINT_INDEX["right_foot"]: (0.0, -sole / scale, 0.02 / scale),
+    }
+
+    def fmt(values) -> str:
+        return " ".join(f"{v:.6f}" for v in values)
+
+    out = ["HIERARCHY"]
+    order: list[int] = []  # file (depth-first) order = order of the motion channels
+
+    def write(j: int, depth: int) -> None:
+        order.append(j)
+        pad = "\t" * depth
+        off = rest[j] - (rest[PARENTS[j]] if j else 0.0)
+        out.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {JOINT_NAMES[j]}")
+        out.append(pad + "{")
+        out.append(f"{pad}\tOFFSET {fmt(off)}")
+        ch = "CHANNELS 6 Xposition Yposition Zposition " if j == 0 else "CHANNELS 3 "
+        out.append(f"{pad}\t{ch}Zrotation Yrotation Xrotation")
+        for c in children[j]:
+            write(c, depth + 1)
+        if j in ends:
+            out.extend([f"{pad}\tEnd Site", pad + "\t{", f"{pad}\t\tOFFSET {fmt(ends[j])}", pad + "\t}"])
+        out.append(pad + "}")
+
+    write(0, 0)
+    local = np_aa_to_mat(np.concatenate([seq.global_orient[:, None], seq.body_pose], 1).astype(np.float64))
+    local[:, 0] = Y_UP_TO_Z_UP.T @ local[:, 0]  # root: world -> BVH frame
+    root = seq.transl.astype(np.float64) @ Y_UP_TO_Z_UP / scale  # M^T p as row vectors
+    eul = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_euler("ZYX", degrees=True).reshape(len(seq), NUM_JOINTS, 3)
+    out += ["MOTION", f"Frames: {len(seq) + int(tpose_frame)}", f"Frame Time: {1.0 / fps:.10f}"]
+    if tpose_frame:
+        out.append(fmt(list(tpose_root) + [0.0] * (3 * NUM_JOINTS)))
+    for t in range(len(seq)):
+        out.append(fmt(np.concatenate([root[t], eul[t, order].ravel()])))
+    return newline.join(out) + newline

@@ -1,0 +1,1 @@
+"""Offline evaluation: inputs, bags, the stream-driven runner and the report."""
