@@ -31,6 +31,13 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
+            "seeme_node = seeme_ros.ros.node:main",
+            "seeme_lifecycle_node = seeme_ros.ros.lifecycle_node:main",
+            "seeme-train = seeme_ros.cli.train:main",
+            "seeme-eval = seeme_ros.cli.eval:main",
+            "seeme-convert = seeme_ros.cli.convert:main",
+            "seeme-replay = seeme_ros.cli.replay:main",
+            "seeme-record = seeme_ros.cli.record:main",
         ],
     },
 )
