@@ -58,7 +58,9 @@ def test_replay_node_record(tmp_path, ckpt, storage):  # noqa: F811
                                 storage, "--topics", "/wearer/estimate", "/scene/points"], env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
         wait_for_line(rec, "recording to")
-        play = subprocess.run([sys.executable, "-m", "seeme_ros.cli.replay", str(tmp_path / "in"), "--delay", "2"],
+        # every input topic matched by the node first (a fixed delay alone loses the first frames on a busy machine)
+        play = subprocess.run([sys.executable, "-m", "seeme_ros.cli.replay", str(tmp_path / "in"),
+                               "--wait-subscribers", "30", "--delay", "1"],
                               env=env, capture_output=True, text=True, timeout=120)  # fmt: skip
         assert play.returncode == 0, play.stdout + play.stderr
         assert f"published {3 * N + 1} messages" in play.stdout

@@ -31,6 +31,8 @@ def parse_args(argv=None):
     p.add_argument("--topics", nargs="+", help="play only these topics")
     p.add_argument("--start-offset", type=float, default=0.0, help="skip the first S seconds of the bag")
     p.add_argument("--delay", type=float, default=0.0, help="wait S seconds after creating publishers (discovery)")
+    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                   help="first wait up to S seconds until every played topic has a subscriber (0 = do not wait)")
     args = p.parse_args(argv)
     if args.rate <= 0:
         p.error("--rate must be > 0")
@@ -40,9 +42,12 @@ def parse_args(argv=None):
 
 
 def play(node, bag: str, rate: float = 1.0, loop: bool = False, topics=None, start_offset: float = 0.0,
-         delay: float = 0.0, stop: threading.Event | None = None, spin=None, on_publish=None) -> int:  # fmt: skip
+         delay: float = 0.0, stop: threading.Event | None = None, spin=None, on_publish=None,
+         wait_subscribers: float = 0.0) -> int:  # fmt: skip
     """Publish the bag from ``node``; returns the number of messages published. ``spin(timeout)`` keeps the
-    caller's executor turning while waiting (default: sleep); ``on_publish(BagMessage)`` runs after each publish."""
+    caller's executor turning while waiting (default: sleep); ``on_publish(BagMessage)`` runs after each publish.
+    ``wait_subscribers``: first wait up to this many seconds until every publisher has a subscriber (then
+    ``delay``)."""
     from seeme_ros.ros.qos import qos_from_bag
 
     stop = stop or threading.Event()
@@ -55,6 +60,10 @@ def play(node, bag: str, rate: float = 1.0, loop: bool = False, topics=None, sta
         if missing:
             node.get_logger().warning(f"not in the bag: {', '.join(missing)}")
         pubs = {t: node.create_publisher(msg_class(info[t].msgtype), t, qos_from_bag(info[t].qos)) for t in chosen}
+        end = time.monotonic() + wait_subscribers
+        while (time.monotonic() < end and not stop.is_set()
+               and not all(p.get_subscription_count() > 0 for p in pubs.values())):  # fmt: skip
+            wait(0.05)
         end = time.monotonic() + delay
         while time.monotonic() < end and not stop.is_set():
             wait(min(0.05, end - time.monotonic()))
@@ -92,7 +101,7 @@ def main(argv=None) -> int:
     ex.add_node(node)
     try:
         n = play(node, args.bag, args.rate, args.loop, args.topics, args.start_offset, args.delay, stop,
-                 spin=lambda t: ex.spin_once(timeout_sec=t))  # fmt: skip
+                 spin=lambda t: ex.spin_once(timeout_sec=t), wait_subscribers=args.wait_subscribers)  # fmt: skip
         # keep latched topics available a moment for late joiners, unless interrupted
         print(f"seeme-replay: published {n} messages from {args.bag}", flush=True)
     finally:
