@@ -97,6 +97,17 @@ def test_vae_and_denoiser_shapes_and_null_tokens():
     assert not torch.allclose(eps, m.denoiser(torch.randn(5, 1, 16), torch.tensor(3), null))
 
 
+def test_denoiser_skip_is_the_gaussian_optimal_noise_estimate():
+    cfg = tiny_config()
+    m = SeeMe(cfg).eval()  # the output head starts at zero: only the skip path acts
+    ab = LatentDiffusion(cfg.diffusion).ddpm.alphas_cumprod
+    z = torch.randn(4, 1, 16)
+    t = torch.tensor([0, 100, 500, 999])
+    tokens = m.denoiser.encode_conditions(ConditionInputs(), 4)
+    expected = (1 - ab[t]).sqrt().view(4, 1, 1) * z
+    torch.testing.assert_close(m.denoiser(z, t, tokens), expected)
+
+
 def test_ddim_schedule_matches_settings():
     diff = LatentDiffusion(DiffusionConfig())
     ab = diff.ddpm.alphas_cumprod.double()

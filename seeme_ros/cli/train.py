@@ -135,11 +135,18 @@ def denoiser_model_config(vae_cfg: ModelConfig, name: str) -> ModelConfig:
 
 
 def git_commit() -> str | None:
+    """HEAD of the source tree, with "-dirty" when it has uncommitted changes; None outside a git checkout."""
+
+    def git(*args):
+        out = subprocess.run(["git", *args], cwd=Path(__file__).resolve().parent, capture_output=True, text=True,
+                             timeout=5)  # fmt: skip
+        return out.stdout.strip() if out.returncode == 0 else None
+
     try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True, text=True, timeout=5
-        )
-        return out.stdout.strip() or None if out.returncode == 0 else None
+        head = git("rev-parse", "HEAD")
+        if not head:
+            return None
+        return head + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
     except (OSError, subprocess.SubprocessError):
         return None
 

@@ -14,7 +14,7 @@ from torch import nn
 
 from seeme_ros.config import load_dataclass, load_yaml
 from seeme_ros.model.denoiser import Denoiser, DenoiserConfig
-from seeme_ros.model.diffusion import DiffusionConfig
+from seeme_ros.model.diffusion import DiffusionConfig, LatentDiffusion
 from seeme_ros.model.features import FeatureCodec, FeatureConfig, Normalizer
 from seeme_ros.model.scene_encoder import SceneEncoderConfig
 from seeme_ros.model.vae import MotionVAE, VAEConfig
@@ -61,7 +61,15 @@ class SeeMe(nn.Module):
         self.register_buffer("latent_mean", torch.zeros(L, Dz))
         self.register_buffer("latent_std", torch.ones(()))
         self.denoiser = (
-            Denoiser(cfg.denoiser, cfg.scene_encoder, Dz, L, F, cfg.window.use_camera_trajectory)
+            Denoiser(
+                cfg.denoiser,
+                cfg.scene_encoder,
+                Dz,
+                L,
+                F,
+                cfg.window.use_camera_trajectory,
+                LatentDiffusion(cfg.diffusion).ddpm.alphas_cumprod,
+            )
             if with_denoiser
             else None
         )

@@ -59,8 +59,13 @@ class ConditionInputs:
 
 class Denoiser(nn.Module):
     def __init__(self, cfg: DenoiserConfig, scene_cfg: SceneEncoderConfig, latent_dim: int, latent_tokens: int,
-                 frames: int, use_camera: bool = False):  # fmt: skip
+                 frames: int, use_camera: bool = False, alphas_cumprod: torch.Tensor | None = None):  # fmt: skip
         super().__init__()
+        # skip path: eps = sqrt(1 - alpha_bar_t) * z_t + network. That is the optimal noise estimate for a unit
+        # Gaussian z0; the transformer (whose final LayerNorm discards the token's scale) learns the residual.
+        # Without it the prediction at large t (where eps ~ z_t) stayed poor and DDIM diverged (measured).
+        ab = torch.ones(1000) if alphas_cumprod is None else alphas_cumprod.float()
+        self.register_buffer("c_skip", (1.0 - ab).clamp_min(0).sqrt(), persistent=False)
         self.cfg = cfg
         self.latent_dim = latent_dim
         self.latent_tokens = latent_tokens
@@ -127,4 +132,4 @@ class Denoiser(nn.Module):
         h = torch.cat([self.in_proj(z_t) + self.latent_pos, time, cond_tokens], dim=1)
         memory = torch.cat([time, cond_tokens], dim=1)
         h = self.blocks(h, memory)
-        return self.out_proj(h[:, :L])
+        return self.out_proj(h[:, :L]) + self.c_skip[t].view(B, 1, 1) * z_t
