@@ -250,3 +250,63 @@ def test_cmu_pair_evaluates(ckpt, tmp_path, capsys):
     doc = json.loads((tmp_path / "cmu.json").read_text())
     assert doc["settings"]["full"]["windows"] == 4 and doc["settings"]["full"]["frames"] == 76
     assert doc["breakdowns"]["distance"]["<1"]["windows"] + doc["breakdowns"]["distance"]["1-2"]["windows"] == 4
+
+
+def test_mean_pose_baseline_a_runs_through_the_stream(estimator, capsys, ckpt, tmp_path):
+    from seeme_ros.body.rotations import np_aa_to_mat
+    from seeme_ros.model.evaluate import MeanPoseBaseline, _heading
+
+    base = runner.fit_mean_pose(estimator.window_cfg, episodes=2)
+    again = runner.fit_mean_pose(estimator.window_cfg, episodes=2)
+    assert np.array_equal(base.body_pose, again.body_pose) and np.array_equal(base.offset, again.offset)
+    assert isinstance(base, MeanPoseBaseline) and np.linalg.norm(base.offset) > 0.3  # people stand apart
+    mp = runner.MeanPoseEstimator(base, estimator.window_cfg, estimator.body_model)
+    inp = ei.from_episode(short_episode(0), interactee="clean")
+    est, windows = runner.replay(mp, inp, StreamConfig(stride=F, warm_strength=0.0))
+    assert windows == 6 and len(est) == 96
+    # every frame: the mean body pose, the pelvis at the mean offset from the true interactee, facing it
+    pose = np.stack([f.smpl.body_pose[0] for f in est])
+    assert np.allclose(pose, base.body_pose[None].astype(np.float32), atol=1e-5)
+    wearer = np.stack([f.smpl.transl[0] for f in est])
+    inter = inp.inter_gt.transl[: len(est)]
+    assert np.allclose(np.linalg.norm(wearer[:, :2] - inter[:, :2], axis=1), np.linalg.norm(base.offset), atol=1e-4)
+    toward = inter[:, :2] - wearer[:, :2]
+    heading = _heading(np.stack([np_aa_to_mat(f.smpl.global_orient[0].astype(np.float64)) for f in est]))
+    resid = _heading(base.root_residual)
+    err = np.angle(np.exp(1j * (heading - resid - np.arctan2(toward[:, 1], toward[:, 0]))))
+    assert np.abs(err).max() < 1e-3
+    # the runner scores it like a model setting and labels the baselines; without one it is unavailable
+    res = runner.evaluate(estimator, [inp], ("uncond", "mean_pose"), runner.EvalOptions(steps=2, num_samples=2),
+                          mean_pose=mp).results  # fmt: skip
+    m = res["settings"]["mean_pose"]
+    assert m["available"] and m["windows"] == 6 and m["best_of_k"] is None and m["baseline"] == "a"
+    assert m["interactee_used_fraction"] == 1.0 and m["scene_used_fraction"] == 0.0
+    assert res["settings"]["uncond"]["baseline"] == "b" and res["baselines"]["a"]["setting"] == "mean_pose"
+    off = runner.evaluate(estimator, [inp], ("mean_pose",), runner.EvalOptions(steps=2)).results
+    assert off["settings"]["mean_pose"] == {"available": False, "reason": "no mean_pose baseline given"}
+    # the CLI's default settings hold both baselines
+    assert eval_cli.main(["--synthetic", "--sequences", "1", "--checkpoint", str(ckpt), "--steps", "2",
+                          "--mean-pose-episodes", "2", "--no-progress", "--json", str(tmp_path / "r.json")]) == 0
+    out = capsys.readouterr().out
+    assert "mean_pose (baseline a)" in out and "uncond (baseline b)" in out and "future (baseline" not in out
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert list(doc["settings"]) == list(runner.SETTINGS) and not doc["settings"]["future"]["available"]
+    assert doc["settings"]["mean_pose"]["checkpoint"] == "mean_pose:synthetic-train-2-episodes"
+
+
+def test_continuity_options_act_on_overlapping_windows_only(ckpt, tmp_path):
+    def run(name, *extra):
+        argv = ["--synthetic", "--sequences", "1", "--checkpoint", str(ckpt), "--settings", "full", "--steps", "2",
+                "--no-progress", "--json", str(tmp_path / f"{name}.json"), *extra]  # fmt: skip
+        assert eval_cli.main(argv) == 0
+        return json.loads((tmp_path / f"{name}.json").read_text())
+
+    off = ["--warm-strength", "0", "--blend-frames", "0"]
+    a, b = run("a"), run("b", *off)
+    assert (a["warm_strength"], a["blend_frames"], b["warm_strength"], b["blend_frames"]) == (0.5, 4, 0.0, 0)
+    assert a["settings"] == b["settings"]  # stride F: no overlap, nothing to warm-start or blend
+    c, d = run("c", "--stride", "4"), run("d", "--stride", "4", *off)
+    assert c["stride"] == 4 and c["settings"]["full"]["windows"] == d["settings"]["full"]["windows"]
+    assert c["settings"]["full"]["accel_mm_per_frame2"] != d["settings"]["full"]["accel_mm_per_frame2"]
+    with pytest.raises(SystemExit):
+        eval_cli.parse_args(["--synthetic", "--warm-strength", "1.5"])

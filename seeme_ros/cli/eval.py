@@ -11,6 +11,9 @@ deterministically for a given --seed and as fast as the machine allows. Inputs:
   seeme-eval --egobody ROOT --split test          EgoBody release folder (access is granted by its authors)
   seeme-eval --bvh A.bvh B.bvh --wearer B         a two-person BVH capture (e.g. CMU 18_01 / 19_01)
 
+Baselines: mean_pose = baseline (a), the training set's mean pose at the mean wearer-interactee offset facing the
+interactee (fit on the synthetic train split, --mean-pose-episodes); uncond = baseline (b), the unconditional model.
+
 Outputs: the settings table and the breakdowns on stdout, --json PATH (schema in the README), --out DIR (report.md,
 results.json and PNG plots).
 """
@@ -24,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from seeme_ros.eval.runner import SETTINGS
+from seeme_ros.eval.runner import MEAN_POSE_EPISODES, SETTINGS
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -49,6 +52,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, help="DDIM steps (default: the checkpoint's)")
     p.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale (1.0 = off)")
     p.add_argument("--stride", type=int, default=0, help="frames between windows (default: the window length)")
+    p.add_argument("--warm-strength", type=float, default=0.5,
+                   help="stream warm start from the previous window, 0..1 (0: independent windows; default 0.5, the "
+                        "node's); acts only with --stride below the window length")
+    p.add_argument("--blend-frames", type=int, default=4,
+                   help="stream boundary blending over N frames (0: off; default 4, the node's); acts only with "
+                        "--stride below the window length")
+    p.add_argument("--mean-pose-episodes", type=int, default=MEAN_POSE_EPISODES,
+                   help=f"synthetic train episodes the mean_pose baseline is fit on (default {MEAN_POSE_EPISODES})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     p.add_argument("--threads", type=int, default=1,
@@ -69,6 +80,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--num-samples must be >= 1")
     if args.sequences is not None and args.sequences < 1:
         p.error("--sequences must be >= 1")
+    if not 0.0 <= args.warm_strength <= 1.0:
+        p.error("--warm-strength must be in 0..1")
+    if args.blend_frames < 0:
+        p.error("--blend-frames must be >= 0")
+    if args.mean_pose_episodes < 1:
+        p.error("--mean-pose-episodes must be >= 1")
     return args
 
 
@@ -129,6 +146,8 @@ def load_estimators(args):
     if device == "cuda" and not torch.cuda.is_available():
         raise RuntimeError("--device cuda: torch sees no CUDA device")
     est = Estimator.from_checkpoint(args.checkpoint, device=device)
+    if args.stride and args.stride > est.window_cfg.frames:
+        raise ValueError(f"--stride {args.stride} exceeds the checkpoint's {est.window_cfg.frames}-frame window")
     fut, reason = None, ""
     if "future" in args.settings:
         if args.future_checkpoint:
@@ -143,6 +162,18 @@ def load_estimators(args):
             reason = (f"checkpoint {est.checkpoint_id} was trained with window.interactee_offset = 0 (concurrent "
                       "interactee frames); pass --future-checkpoint with a model trained with an offset > 0")
     return est, fut, reason
+
+
+def load_mean_pose(args, est):
+    """Baseline (a) for the 'mean_pose' setting, fit on the synthetic train split in the checkpoint's window geometry
+    (None when the setting is not asked for)."""
+    if "mean_pose" not in args.settings:
+        return None
+    from seeme_ros.eval.runner import MeanPoseEstimator, fit_mean_pose
+
+    n = args.mean_pose_episodes
+    name = f"mean_pose:synthetic-train-{n}-episodes"
+    return MeanPoseEstimator(fit_mean_pose(est.window_cfg, n), est.window_cfg, est.body_model, name)
 
 
 def main(argv=None) -> int:
@@ -167,13 +198,15 @@ def main(argv=None) -> int:
 
             body_model = load_body_model(args.smpl_model)
         seqs, source, notes = load_inputs(args, body_model)
+        mean_pose = load_mean_pose(args, est)
     except (BagInputError, BvhError, EgoBodyError, CheckpointError, FileNotFoundError, ValueError, RuntimeError) as exc:
         print(f"seeme-eval: {exc}", file=sys.stderr)
         return 2
     opts = EvalOptions(num_samples=args.num_samples, steps=args.steps or est.cfg.diffusion.sample_steps,
-                       guidance=args.guidance, seed=args.seed, stride=args.stride)  # fmt: skip
+                       guidance=args.guidance, seed=args.seed, stride=args.stride, warm_strength=args.warm_strength,
+                       blend_frames=args.blend_frames)  # fmt: skip
     result = evaluate(est, seqs, args.settings, opts, future_estimator=fut, future_unavailable=reason, source=source,
-                      progress=not args.no_progress)  # fmt: skip
+                      progress=not args.no_progress, mean_pose=mean_pose)  # fmt: skip
     result.results["notes"] = notes + [n for s in seqs for n in s.notes][:20]
     result.results["elapsed_s"] = round(time.perf_counter() - t0, 1)
     print(console_summary(result.results))

@@ -48,10 +48,12 @@ def _table(rows: list[tuple[str, list[str]]], first: str, markdown: bool) -> str
 def settings_table(doc: dict, markdown: bool = False) -> str:
     rows = []
     for name, m in doc["settings"].items():
+        label = next((f"{name} (baseline {a})" for a, b in doc.get("baselines", {}).items() if b["setting"] == name),
+                     name)  # fmt: skip
         if not m.get("available", True):
-            rows.append((name, ["unavailable"] + [""] * (len(COLUMNS) - 1)))
+            rows.append((label, ["unavailable"] + [""] * (len(COLUMNS) - 1)))
             continue
-        rows.append((name, _cells(m)))
+        rows.append((label, _cells(m)))
         if m.get("best_of_k"):
             rows.append((f"  {name} best-of-{m['best_of_k']['k']} (oracle)", _cells(m["best_of_k"])))
     return _table(rows, "setting", markdown)
@@ -71,10 +73,17 @@ def unavailable_notes(doc: dict) -> list[str]:
     return [f"{n}: unavailable ({m['reason']})" for n, m in doc["settings"].items() if not m.get("available", True)]
 
 
+def baseline_notes(doc: dict) -> list[str]:
+    return [f"baseline ({a}) = {b['setting']}: {b['description']}" for a, b in doc.get("baselines", {}).items()
+            if b["setting"] in doc["settings"]]  # fmt: skip
+
+
 def console_summary(doc: dict) -> str:
     head = (f"checkpoint {doc['checkpoint']}  seed {doc['seed']}  source {doc['source']}  sequences {doc['sequences']}"
-            f"  K={doc['num_samples']}  steps={doc['steps']}  guidance={doc['guidance']}")  # fmt: skip
+            f"  K={doc['num_samples']}  steps={doc['steps']}  guidance={doc['guidance']}  stride={doc['stride']}"
+            f"  warm_strength={doc.get('warm_strength')}  blend_frames={doc.get('blend_frames')}")  # fmt: skip
     out = [head, "", settings_table(doc)]
+    out += ["", *baseline_notes(doc)] if baseline_notes(doc) else []
     out += ["", *doc["warnings"]] if doc.get("warnings") else []
     out += ["", *unavailable_notes(doc)] if unavailable_notes(doc) else []
     if doc.get("breakdowns_setting"):
@@ -194,7 +203,9 @@ def write_report(result: EvalResult, out_dir, command: str = "", extra_notes=())
         f"- checkpoint: `{doc['checkpoint']}`",
         f"- source: {doc['source']}, {doc['sequences']} sequence(s); seed {doc['seed']}",
         f"- samples K = {doc['num_samples']} (headline: mean of the samples), DDIM steps {doc['steps']}, guidance "
-        f"{doc['guidance']}; windows of {doc['window_frames']} frames every {doc['stride']} frames",
+        f"{doc['guidance']}; windows of {doc['window_frames']} frames every {doc['stride']} frames (stream warm "
+        f"start {doc.get('warm_strength')}, boundary blending over {doc.get('blend_frames')} frames; both act only "
+        "on overlapping windows)",
         "- every window counts (no outlier exclusion); best-of-K picks, per window, the sample with the lowest MPJPE "
         "against the ground truth: an oracle, not an estimate.",
         "- metrics as the public SEE-ME code: MPJPE pelvis-aligned over 24 joints; translation error after aligning "
@@ -205,7 +216,7 @@ def write_report(result: EvalResult, out_dir, command: str = "", extra_notes=())
     ]
     if command:
         lines.insert(2, f"- command: `{command}`")
-    lines += [f"- {n}" for n in (*unavailable_notes(doc), *doc.get("warnings", ()), *extra_notes)]
+    lines += [f"- {n}" for n in (*baseline_notes(doc), *unavailable_notes(doc), *doc.get("warnings", ()), *extra_notes)]
     lines += ["", "## Settings", "", settings_table(doc, markdown=True), ""]
     counts = ["| setting | frames | without estimate | estimated without ground truth | windows skipped | "
               "interactee used | scene used |", "|---|---|---|---|---|---|---|"]  # fmt: skip

@@ -14,12 +14,17 @@ As in the paper's protocol the wearer's ground-truth shape (betas) is given to f
 (``Estimator.wearer_betas``). Breakdowns (paper Tables 3 and 4) come from the ground truth: the wearer-interactee
 distance bin (``metrics.distance_bin``) and mutual gaze within 30 / 60 degrees (``metrics.mutual_gaze``), where the
 true interactee is known.
+
+Baselines: "mean_pose" is baseline (a), ``model.evaluate.MeanPoseBaseline`` (the training set's mean pose at the mean
+wearer-interactee offset, facing the interactee; fit with ``fit_mean_pose``) behind the estimator interface the stream
+calls (``MeanPoseEstimator``), so it runs through the same stream and scoring as the model; "uncond" (null interactee
+and scene tokens) is baseline (b).
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,17 +32,27 @@ from seeme_ros.body.fk import sequence_joints
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.eval.inputs import BODY_ID, EvalInputs, match_stamps
 from seeme_ros.metrics import DISTANCE_BINS, METRIC_KEYS, MetricAccumulator, distance_bin, mutual_gaze, window_metrics
+from seeme_ros.model.estimator import Estimate, SmplSamples
+from seeme_ros.model.evaluate import MeanPoseBaseline
 from seeme_ros.stream import StreamConfig, WindowStream
 
-SETTINGS = ("full", "no_scene", "no_interactee", "uncond", "future")
-# setting -> (use_interactee, use_scene)
+SETTINGS = ("full", "no_scene", "no_interactee", "uncond", "future", "mean_pose")
+# setting -> (use_interactee, use_scene); mean_pose uses the interactee only to place and turn the mean pose
 CONDITIONS = {
     "full": (True, True),
     "no_scene": (True, False),
     "no_interactee": (False, True),
     "uncond": (False, False),
     "future": (True, True),
+    "mean_pose": (True, False),
 }
+# setting -> (baseline label, description) for the settings that are the model card's baselines
+BASELINES = {
+    "mean_pose": ("a", "the training set's mean pose at the mean wearer-interactee offset, facing the interactee "
+                       "(model.evaluate.MeanPoseBaseline)"),
+    "uncond": ("b", "the unconditional model (null interactee and scene tokens)"),
+}  # fmt: skip
+MEAN_POSE_EPISODES = 100  # synthetic train episodes the mean_pose baseline is fit on (the checkpoint card's protocol)
 BREAKDOWN_VALUES = {"distance": DISTANCE_BINS, "gaze30": ("yes", "no"), "gaze60": ("yes", "no")}
 SCHEMA_VERSION = 1
 
@@ -49,6 +64,8 @@ class EvalOptions:
     guidance: float = 1.0
     seed: int = 0
     stride: int = 0  # 0: the window length F (non-overlapping windows)
+    warm_strength: float = 0.5  # the stream's warm start between overlapping windows (0: independent windows)
+    blend_frames: int = 4  # the stream's boundary blending (0: off); both only act when stride < F
 
 
 @dataclass
@@ -89,6 +106,48 @@ def _stack(seqs: list[SmplSequence]) -> SmplSequence:
         np.concatenate([s.global_orient for s in seqs]), np.concatenate([s.body_pose for s in seqs]),
         np.concatenate([s.transl for s in seqs]), seqs[0].betas, seqs[0].gender,
     )  # fmt: skip
+
+
+def fit_mean_pose(window_cfg, episodes: int = MEAN_POSE_EPISODES, stride: int = 0) -> MeanPoseBaseline:
+    """Baseline (a) fit on the first ``episodes`` synthetic train episodes (clean wearer and interactee), windows of
+    the checkpoint's geometry every ``stride`` frames (0: F, non-overlapping); deterministic."""
+    from seeme_ros.data import synthetic
+    from seeme_ros.data.windows import build_windows, load_episodes
+
+    eps = load_episodes("train", episodes, synthetic.default_config())
+    return MeanPoseBaseline.fit(build_windows(eps, window_cfg, stride or window_cfg.frames))
+
+
+class MeanPoseEstimator:
+    """Baseline (a) behind the part of ``model.estimator.Estimator`` that ``stream.WindowStream`` uses: every window's
+    estimate is ``MeanPoseBaseline.predict`` (one deterministic 'sample'; no latent, so no warm start)."""
+
+    def __init__(self, baseline: MeanPoseBaseline, window_cfg, body_model, name: str = "mean_pose"):
+        self.baseline = baseline
+        self.window_cfg = window_cfg
+        self.body_model = body_model
+        self.checkpoint_id = name
+        self.wearer_betas = np.zeros(10, np.float32)
+
+    def estimate(self, win, num_samples: int = 1, steps: int = 20, guidance: float = 1.0, seed: int = 0,
+                 warm_start=None, warm_strength: float = 0.5, use_interactee: bool = True, use_scene: bool = True,
+                 use_camera: bool = True, betas=None) -> Estimate:  # fmt: skip
+        if warm_start is not None:
+            raise ValueError("the mean_pose baseline has no latent to warm-start")
+        F = self.window_cfg.frames
+        b = np.asarray(self.wearer_betas if betas is None else betas, np.float32)
+        win = win if use_interactee else replace(win, interactee=None)
+        seq = self.baseline.predict(win, F, b)
+        joints, _ = sequence_joints(seq, self.body_model)
+        return Estimate(
+            samples=SmplSamples(seq.global_orient[None], seq.body_pose[None], seq.transl[None], b.copy()),
+            joints=joints[None].astype(np.float32), mean=seq, mean_joints=joints.astype(np.float32),
+            joint_std=np.zeros((0, 24), np.float32), latent=np.zeros((1, 0), np.float32),
+            used_interactee=win.interactee is not None, used_scene=False,
+        )  # fmt: skip
+
+    def encode_motion(self, seq_canonical):
+        raise ValueError("the mean_pose baseline has no latent to warm-start")
 
 
 def replay(estimator, inputs: EvalInputs, cfg: StreamConfig, interactee_lookahead_ns: int = 0) -> tuple[list, int]:
@@ -140,7 +199,8 @@ def score_sequence(estimator, inputs: EvalInputs, setting: str, opts: EvalOption
     cfg = StreamConfig(
         stride=opts.stride or F, num_samples=K, num_inference_steps=opts.steps, guidance_scale=opts.guidance,
         seed=opts.seed, use_scene=use_scene, use_interactee=use_inter, publish_samples=K > 1,
-    )  # fmt: skip
+        warm_strength=0.0 if setting == "mean_pose" else opts.warm_strength, blend_frames=opts.blend_frames,
+    ).validate()  # fmt: skip
     period = 1e9 / inputs.fps
     lookahead = int(round(estimator.window_cfg.interactee_offset * period)) if setting == "future" else 0
     est, n_windows = replay(estimator, inputs, cfg, lookahead)
@@ -232,10 +292,12 @@ class EvalResult:
 
 def evaluate(estimator, sequences: list[EvalInputs], settings=SETTINGS[:4], opts: EvalOptions | None = None,
              future_estimator=None, future_unavailable: str = "", checkpoint: str = "", source: str = "",
-             progress: bool = False) -> EvalResult:  # fmt: skip
+             progress: bool = False, mean_pose: MeanPoseEstimator | None = None,
+             mean_pose_unavailable: str = "") -> EvalResult:  # fmt: skip
     """Score every setting on every sequence. ``future_estimator``: the estimator whose checkpoint conditions on the
     interactee's future frames (``window.interactee_offset > 0``); without one the 'future' setting is reported as
-    unavailable with ``future_unavailable`` as the reason."""
+    unavailable with ``future_unavailable`` as the reason. ``mean_pose``: baseline (a) (``MeanPoseEstimator``) for
+    the 'mean_pose' setting; without it that setting is unavailable with ``mean_pose_unavailable`` as the reason."""
     opts = opts or EvalOptions()
     unknown = [s for s in settings if s not in SETTINGS]
     if unknown:
@@ -251,6 +313,9 @@ def evaluate(estimator, sequences: list[EvalInputs], settings=SETTINGS[:4], opts
         "guidance": float(opts.guidance),
         "window_frames": int(estimator.window_cfg.frames),
         "stride": int(opts.stride or estimator.window_cfg.frames),
+        "warm_strength": float(opts.warm_strength),
+        "blend_frames": int(opts.blend_frames),
+        "baselines": {a: {"setting": s, "description": d} for s, (a, d) in BASELINES.items()},
         "settings": {},
     }
     F = estimator.window_cfg.frames
@@ -261,6 +326,8 @@ def evaluate(estimator, sequences: list[EvalInputs], settings=SETTINGS[:4], opts
     for s in settings:
         if s == "future" and future_estimator is None:
             doc["settings"][s] = {"available": False, "reason": future_unavailable or "no future checkpoint given"}
+        elif s == "mean_pose" and mean_pose is None:
+            doc["settings"][s] = {"available": False, "reason": mean_pose_unavailable or "no mean_pose baseline given"}
         else:
             runnable.append(s)
     bar = None
@@ -270,7 +337,7 @@ def evaluate(estimator, sequences: list[EvalInputs], settings=SETTINGS[:4], opts
         bar = tqdm(total=len(runnable) * len(sequences), desc="seeme-eval", unit="seq", dynamic_ncols=True)
     try:
         for s in runnable:
-            est = future_estimator if s == "future" else estimator
+            est = {"future": future_estimator, "mean_pose": mean_pose}.get(s, estimator)
             acc, best = MetricAccumulator(), MetricAccumulator()
             counts = defaultdict(int)
             used, used_scene = [], []
@@ -299,6 +366,9 @@ def evaluate(estimator, sequences: list[EvalInputs], settings=SETTINGS[:4], opts
             entry["conditions"] = {"interactee": CONDITIONS[s][0], "scene": CONDITIONS[s][1],
                                    "camera_trajectory": bool(est.window_cfg.use_camera_trajectory)}  # fmt: skip
             entry["checkpoint"] = est.checkpoint_id
+            if s in BASELINES:
+                entry["baseline"] = BASELINES[s][0]
+                entry["description"] = BASELINES[s][1]
             entry["breakdowns"] = _breakdowns(acc)
             doc["settings"][s] = entry
     finally:
