@@ -4,10 +4,20 @@
 windows on a plain thread fed by a one-slot queue (newest window wins, superseded windows are counted). The ROS node
 (`seeme_ros.ros.node`), the demo and offline replays all drive the same two objects.
 
-Timing model. Every headset frame is one step. Once ``window_frames`` frames are buffered, every ``stride`` frames a
-window job is cut from the last F frames. When the window ending at frame t is estimated, every not-yet-published frame
-up to t is published from it, each with its own stamp, so each frame gets exactly one estimate (frames older than a
-window's first frame, possible only when the worker falls more than a window behind, are counted as dropped frames).
+Timing model. Every headset frame is one step (``step``). Once ``window_frames`` frames are buffered, every ``stride``
+frames a window job is cut from the last F frames. When the window ending at frame t is estimated, every
+not-yet-published frame up to t is published from it, each with its own stamp, so each frame gets exactly one estimate
+(frames older than a window's first frame, possible only when the worker falls more than a window behind, are counted
+as dropped frames). Frames that start no window (between strides), and trigger frames whose window was superseded in the
+worker's queue (``estimate_superseded``), are published according to ``between_frames``:
+
+- ``"window"``: they wait for the next window that covers them (every estimate comes from a window that saw the frame).
+- ``"latest"``: once a window has completed, they are published at once, on the caller's thread, from the latest
+  completed window: its last frame with the pose held and the translation extrapolated at its last velocity (the
+  ``_hold_extend`` rule) for at most ``stride + EXTRAPOLATE_EXTRA`` frames, then held; the joints are that frame's
+  joints shifted by the same offset (no FK). Before the first window completes they wait as in ``"window"``. A trigger
+  frame is still published by its own window, so publication can run out of stamp order (a between frame may be
+  published while the window of the frame before it still runs); each frame is still published exactly once.
 
 Inputs between frames. The headset pose is interpolated to each frame stamp (linear position, SLERP rotation); with no
 pose at all the camera is static at the world origin (``degraded`` flag). Interactee samples of each body are resampled
@@ -19,9 +29,10 @@ into each window's canonical frame (`window.make_window`), i.e. encoded once per
 
 Continuity between windows. (1) Warm start: the previous window's estimate, moved into the new canonical frame and
 extended by holding its last pose, is encoded (``Estimator.encode_motion``) and passed as ``warm_start``.
-(2) Boundary blending: the difference between the new window and what was already published at the last published
-frame is carried into the following ``blend_frames`` frames with a linearly decaying weight (translation added,
-rotations corrected on SO(3)), so the published stream has no step at a window boundary.
+(2) Boundary blending: the difference between the new window and what was already published at the newest published
+frame before the window's first new frame is carried into the following ``blend_frames`` frames with a linearly
+decaying weight (translation added, rotations corrected on SO(3)), so the published stream has no step at a window
+boundary.
 """
 
 from __future__ import annotations
@@ -47,6 +58,8 @@ from seeme_ros.body.rotations import (
 from seeme_ros.window import WindowConfig, WindowInputs, make_window, window_to_world
 
 NS = 1_000_000_000
+BETWEEN_FRAMES = ("latest", "window")
+EXTRAPOLATE_EXTRA = 2  # between_frames="latest": extrapolate at most stride + this many frames past a window, then hold
 SMPL_FORWARD = np.array([0.0, 0.0, 1.0])  # SMPL canonical body faces +z
 
 
@@ -66,11 +79,14 @@ class StreamConfig:
     scene_crop_radius: float = 0.0  # 0: the checkpoint's radius
     interactee_timeout: float = 0.5  # s
     pose_timeout: float = 0.5  # s: a headset pose older than this at a frame marks the pose stale
-    warm_strength: float = 0.5  # 0 disables the warm start
+    warm_strength: float = 0.0  # 0 disables the warm start (measured: 0.5 hurt MPJPE by 48 mm, README)
     blend_frames: int = 4  # 0 disables boundary blending
     publish_samples: bool = False
     scene_max_points: int = 50_000  # voxel-downsample clouds above this
     history_s: float = 10.0  # how long pose / interactee samples are kept
+    # frames that start no window: "window" = published by the next window covering them (callers that run every
+    # window themselves, e.g. the offline evaluation); "latest" = at once from the latest window (``step``)
+    between_frames: str = "window"
 
     def validate(self) -> StreamConfig:
         checks = [
@@ -85,6 +101,7 @@ class StreamConfig:
             (self.pose_timeout > 0.0, "pose_timeout must be > 0"),
             (0.0 <= self.warm_strength <= 1.0, "warm_strength must be in 0..1"),
             (self.blend_frames >= 0, "blend_frames must be >= 0"),
+            (self.between_frames in BETWEEN_FRAMES, f"between_frames must be one of {', '.join(BETWEEN_FRAMES)}"),
         ]
         for ok, reason in checks:
             if not ok:
@@ -106,6 +123,33 @@ class FrameEstimate:
     joint_rots: np.ndarray  # (24, 3, 3) global joint rotations
     joint_std: np.ndarray  # (24,), empty with one sample
     samples: SmplSequence | None  # K hypotheses as a K-"frame" sequence, when publish_samples
+    interactee_id: str
+    used_interactee: bool
+    used_scene: bool
+    window_index: int
+    source: str = "window"  # "window": estimated by a window that contains the frame; "latest": from the latest one
+    extrapolated_frames: int = 0  # "latest": frames past the window's last frame (translation extrapolation, clamped)
+
+
+@dataclass
+class FrameStep:
+    """What one headset frame gives the caller: a window to run and / or this frame's estimate right away."""
+
+    job: WindowJob | None = None  # a window is due (submit it to the worker)
+    estimate: FrameEstimate | None = None  # between_frames="latest": this frame from the latest window
+
+
+@dataclass
+class _Latest:
+    """The last frame of the latest completed window, ready for ``between_frames="latest"`` (world frame)."""
+
+    index: int
+    smpl: SmplSequence  # 1 frame, as published
+    joints: np.ndarray  # (24, 3)
+    joint_rots: np.ndarray  # (24, 3, 3)
+    joint_std: np.ndarray
+    samples: SmplSequence | None
+    velocity: np.ndarray  # (3,) translation per frame of the window's estimate at its last frame
     interactee_id: str
     used_interactee: bool
     used_scene: bool
@@ -154,6 +198,8 @@ class StreamCounters:
     windows_done: int = 0
     windows_superseded: int = 0
     frames_published: int = 0
+    frames_from_window: int = 0  # published by a window that contains the frame
+    frames_from_latest: int = 0  # published at arrival from the latest window (between_frames="latest")
     frames_dropped: int = 0
     resets: int = 0
     duplicate_frames: int = 0
@@ -326,9 +372,11 @@ class WindowStream:
         self._pose_t: list[int] = []
         self._pose: list[tuple[np.ndarray, np.ndarray]] = []
         self._bodies: dict[str, list[tuple[int, SmplSequence, bool]]] = {}
-        self._last_published = -1
+        self._last_published = -1  # every frame up to this index is published (or dropped)
+        self._early: set[int] = set()  # frames after _last_published already published from the latest window
+        self._pub_smpl: dict[int, SmplSequence] = {}  # recently published frames (world): the blending reference
+        self._latest: _Latest | None = None  # the latest completed window's last frame
         self._prev: tuple[list[int], SmplSequence] | None = None  # previous window (indices, world estimate)
-        self._published_last: SmplSequence | None = None  # the last published frame (world)
         self._interactee_id = ""
 
     def reset(self) -> None:
@@ -350,14 +398,23 @@ class WindowStream:
     # --- inputs ---------------------------------------------------------------------------------------------------
 
     def push_frame(self, stamp_ns: int, arrival: float | None = None) -> WindowJob | None:
-        """A headset frame (the clock). Returns a window job when one is due. Time going backwards resets the
-        stream first (the frame then starts a new one); a repeated stamp is ignored."""
+        """``step`` for callers that publish only window results (between_frames="window", e.g. an offline replay
+        running every window itself): the window job due at this frame, if any."""
+        if self.cfg.between_frames != "window":
+            raise RuntimeError("between_frames='latest' publishes frames from step(); call step(), not push_frame()")
+        return self.step(stamp_ns, arrival).job
+
+    def step(self, stamp_ns: int, arrival: float | None = None) -> FrameStep:
+        """A headset frame (the clock): the window job due at this frame, if any, and with between_frames="latest"
+        this frame's estimate from the latest completed window when the frame starts no window (publish it now).
+        Time going backwards resets the stream first (the frame then starts a new one); a repeated stamp is
+        ignored."""
         arrival = time.monotonic() if arrival is None else arrival
         reset = False
         with self._lock:
             if self._frames and stamp_ns == self._frames[-1][1]:
                 self.counters.duplicate_frames += 1
-                return None
+                return FrameStep()
             if self._frames and stamp_ns < self._frames[-1][1]:
                 self._reset_state()
                 self.counters.resets += 1
@@ -372,9 +429,47 @@ class WindowStream:
                 self._last_job_index < 0 or idx - self._last_job_index >= self.cfg.stride
             ):
                 job = self._make_job()
+            estimate = None
+            if job is None and self.cfg.between_frames == "latest":
+                estimate = self._claim_from_latest(idx, int(stamp_ns), arrival)
         if reset:
             self.last_reset_reason = "time went backwards"
-        return job
+        return FrameStep(job, estimate)
+
+    def estimate_superseded(self, job: WindowJob) -> FrameEstimate | None:
+        """A job that will not run (replaced by a newer one in the worker's queue): with between_frames="latest",
+        its trigger frame from the latest window, to publish now. None when the frame waits for the newer window
+        ("window" mode, no window completed yet, an old epoch, or already published)."""
+        with self._lock:
+            if self.cfg.between_frames != "latest" or job.epoch != self.epoch:
+                return None
+            return self._claim_from_latest(job.indices[-1], job.stamps_ns[-1], job.arrivals[-1])
+
+    def _claim_from_latest(self, idx: int, stamp_ns: int, arrival: float) -> FrameEstimate | None:
+        """Frame ``idx`` from the latest window's last frame: pose held, translation (and joints) moved by the last
+        velocity times the frames since, at most stride + EXTRAPOLATE_EXTRA (``_hold_extend``'s rule, without FK).
+        Marks the frame published. Lock held; cheap (a few small numpy ops)."""
+        lt = self._latest
+        if lt is None or idx <= lt.index or idx <= self._last_published or idx in self._early:
+            return None
+        k = min(idx - lt.index, self.cfg.stride + EXTRAPOLATE_EXTRA)
+        d = lt.velocity * np.float32(k)
+        s = lt.smpl
+        smpl = SmplSequence(s.global_orient, s.body_pose, s.transl + d, s.betas, s.gender)
+        samples = None
+        if lt.samples is not None:
+            q = lt.samples
+            samples = SmplSequence(q.global_orient, q.body_pose, q.transl + d, q.betas, q.gender)
+        self._early.add(idx)
+        self._pub_smpl[idx] = smpl
+        self.counters.frames_published += 1
+        self.counters.frames_from_latest += 1
+        return FrameEstimate(
+            index=idx, stamp_ns=stamp_ns, arrival=arrival, smpl=smpl, joints=lt.joints + d, joint_rots=lt.joint_rots,
+            joint_std=lt.joint_std, samples=samples, interactee_id=lt.interactee_id,
+            used_interactee=lt.used_interactee, used_scene=lt.used_scene, window_index=lt.window_index,
+            source="latest", extrapolated_frames=k,
+        )  # fmt: skip
 
     def push_pose(self, stamp_ns: int, position, quat_xyzw) -> bool:
         """Headset pose in the world frame. Out-of-order samples are inserted in place; duplicates ignored."""
@@ -582,56 +677,79 @@ class WindowStream:
         )
         inference_ms = (time.perf_counter() - t_inf) * 1e3
         world = window_to_world(est.mean, win, self.body_model)
+        raw = world
         used_inter = bool(est.used_interactee)
         if used_inter:
             self._interactee_id = bid
+        F = len(job.indices)
         with self._lock:
             if job.epoch != self.epoch:
                 return WindowResult(
                     [], job.window_index, inference_ms, 0.0, False, False, "", pose_mode, False, 0, stale=True
                 )
             last_pub = self._last_published
-            published_ref = self._published_last
+            todo = [k for k, i in enumerate(job.indices) if i > last_pub and i not in self._early]
+            # blending reference: the newest frame already published before the first new one, inside this window
+            lo = job.indices[todo[0]] if todo else None
+            ref_idx = max((i for i in self._pub_smpl if lo is not None and job.indices[0] <= i < lo), default=None)
+            published_ref = self._pub_smpl[ref_idx] if ref_idx is not None else None
         first = job.indices[0]
-        todo = [k for k, i in enumerate(job.indices) if i > last_pub]
-        dropped = max(0, first - last_pub - 1) if last_pub >= 0 else 0
-        start = last_pub - first  # position of the last published frame in this window (may be < 0)
-        if published_ref is not None and 0 <= start < self.F and self.cfg.blend_frames > 0:
-            world = _blend(world, start, published_ref, self.cfg.blend_frames)
-        sel = world[todo[0] : todo[-1] + 1] if todo else None
-        out: list[FrameEstimate] = []
-        if sel is not None:
-            joints, rots = fk.sequence_joints(sel, self.body_model)
-            std = est.joint_std if np.size(est.joint_std) else None
-            samples_world = None
-            if self.cfg.publish_samples and est.joints.shape[0] > 1:
-                samples_world = self._samples_world(est, win)
-            for n, k in enumerate(todo):
-                samples = None
-                if samples_world is not None:
-                    samples = SmplSequence(
-                        samples_world.global_orient[:, k],
-                        samples_world.body_pose[:, k],
-                        samples_world.transl[:, k],
-                        world.betas,
-                        world.gender,
-                    )
-                out.append(FrameEstimate(
-                    index=job.indices[k], stamp_ns=job.stamps_ns[k], arrival=job.arrivals[k], smpl=world[k],
-                    joints=joints[n], joint_rots=rots[n],
-                    joint_std=np.asarray(std[k], np.float32) if std is not None else np.zeros(0, np.float32),
-                    samples=samples, interactee_id=bid if used_inter else "", used_interactee=used_inter,
-                    used_scene=bool(est.used_scene), window_index=job.window_index,
-                ))  # fmt: skip
+        if published_ref is not None and self.cfg.blend_frames > 0:
+            world = _blend(world, ref_idx - first, published_ref, self.cfg.blend_frames)
+        # FK from the first new frame to the window's end (the last frame also feeds between_frames="latest")
+        k0 = todo[0] if todo else F - 1
+        joints, rots = fk.sequence_joints(world[k0:], self.body_model)
+        std = est.joint_std if np.size(est.joint_std) else None
+        samples_world = None
+        if self.cfg.publish_samples and est.joints.shape[0] > 1:
+            samples_world = self._samples_world(est, win)
+
+        def frame(k: int) -> FrameEstimate:
+            samples = None
+            if samples_world is not None:
+                samples = SmplSequence(
+                    samples_world.global_orient[:, k],
+                    samples_world.body_pose[:, k],
+                    samples_world.transl[:, k],
+                    world.betas,
+                    world.gender,
+                )
+            return FrameEstimate(
+                index=job.indices[k], stamp_ns=job.stamps_ns[k], arrival=job.arrivals[k], smpl=world[k],
+                joints=joints[k - k0], joint_rots=rots[k - k0],
+                joint_std=np.asarray(std[k], np.float32) if std is not None else np.zeros(0, np.float32),
+                samples=samples, interactee_id=bid if used_inter else "", used_interactee=used_inter,
+                used_scene=bool(est.used_scene), window_index=job.window_index,
+            )  # fmt: skip
+
+        out = [frame(k) for k in todo]
+        last = out[-1] if todo and todo[-1] == F - 1 else frame(F - 1)
+        vel = raw.transl[-1] - raw.transl[-2] if F > 1 else np.zeros(3, np.float32)
+        dropped = 0
         with self._lock:
+            self.counters.windows_done += 1
             if job.epoch == self.epoch:
                 self._prev = (list(job.indices), world)
-            if job.epoch == self.epoch and out:
-                self._last_published = out[-1].index
-                self._published_last = out[-1].smpl
+                # a frame published from the latest window meanwhile (a superseded trigger) is not published again
+                out = [f for f in out if f.index not in self._early]
+                wm = self._last_published
+                if wm >= 0:
+                    dropped = sum(1 for i in range(wm + 1, first) if i not in self._early)
+                self._last_published = max(wm, job.indices[-1])
+                self._early = {i for i in self._early if i > self._last_published}
+                if out:
+                    self._pub_smpl[out[-1].index] = out[-1].smpl
+                self._pub_smpl = {i: v for i, v in self._pub_smpl.items() if i >= self._last_published}
+                self._latest = _Latest(
+                    last.index, last.smpl, last.joints, last.joint_rots, last.joint_std, last.samples,
+                    np.asarray(vel, np.float32), last.interactee_id, last.used_interactee, last.used_scene,
+                    job.window_index,
+                )  # fmt: skip
                 self.counters.frames_published += len(out)
+                self.counters.frames_from_window += len(out)
                 self.counters.frames_dropped += dropped
-            self.counters.windows_done += 1
+            else:
+                out = []
         total_ms = (time.perf_counter() - t_start) * 1e3
         return WindowResult(
             out,
@@ -709,13 +827,16 @@ class StreamWorker:
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
-    def submit(self, job: WindowJob) -> None:
+    def submit(self, job: WindowJob) -> WindowJob | None:
+        """Queue ``job``; returns the waiting job it replaced (it will not run), if any."""
         with self._cv:
-            if self._pending is not None:
+            old = self._pending
+            if old is not None:
                 self.superseded += 1
                 self.stream.counters.windows_superseded += 1
             self._pending = job
             self._cv.notify()
+        return old
 
     def idle(self) -> bool:
         with self._cv:

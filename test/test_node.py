@@ -25,7 +25,7 @@ from seeme_ros.body.params import SmplSequence
 from seeme_ros.ros import conversions as cv
 from seeme_ros.ros import qos
 from seeme_ros.ros.diagnostics import values_of
-from seeme_ros.ros.node import PARAMS, SeemeNode
+from seeme_ros.ros.node import PARAM_BY_NAME, PARAMS, SeemeNode
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "seeme_node.yaml"
 
@@ -43,7 +43,9 @@ def ros():
 
 
 def node_params(ckpt, **extra) -> list[Parameter]:
-    values = {"checkpoint": str(ckpt), "num_inference_steps": 2, **extra}
+    """Test parameters. between_frames "window" unless given: frames then come in stamp order, which the tests of
+    other behaviour (bad input, lifecycle) compare against; the "latest" default is tested here explicitly."""
+    values = {"checkpoint": str(ckpt), "num_inference_steps": 2, "between_frames": "window", **extra}
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
@@ -140,7 +142,8 @@ class Harness:
 
 @pytest.fixture()
 def harness(ros, ckpt):
-    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=2)))
+    assert PARAM_BY_NAME["between_frames"].default == "window"
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=2, between_frames="latest")))
     yield h
     h.close()
 
@@ -156,34 +159,45 @@ def test_every_frame_gets_one_estimate(harness):
     h.send_scene()
     h.spin_for(0.3)
     sent = h.stream_frames(40)
-    assert h.spin_until(lambda: len(h.estimates) >= 40 - 1), h.node.core.stream.counters  # stride 2: the last may wait
-    h.spin_until(lambda: len(h.estimates) == 40 and len(h.joints) == 40, 1.0)  # joints follow each estimate
+    # stride 2, between_frames latest (opt-in): frames between windows come at arrival from the latest
+    # window, trigger frames by their own window, so every frame comes, once, with its own stamp (not in stamp order)
+    assert h.spin_until(lambda: len(h.estimates) >= 40 and len(h.joints) >= 40), h.node.core.stream.counters
+    h.spin_for(0.2)  # nothing more may come
     got = stamps_of(h.estimates)
-    assert got == sent[: len(got)] and len(got) >= 39, (len(got), h.node.core.stream.counters)
-    e = h.estimates[-1]
+    assert sorted(got) == sent, (len(got), h.node.core.stream.counters)
+    core = h.node.core
+    assert core.published_latest >= 10 and core.published_window >= 16 and core.published == 40
+    e = max(h.estimates, key=lambda m: cv.stamp_to_ns(m.header.stamp))
     assert e.header.frame_id == "world" and len(e.joints) == 24 and len(e.joint_orientations) == 24
     assert e.used_interactee and e.interactee_id == "a" and e.used_scene
     assert e.latency_ms > 0 and np.isfinite([p.z for p in e.joints]).all()
-    assert len(h.joints) == len(h.estimates) and stamps_of(h.joints) == got
+    assert sorted(stamps_of(h.joints)) == sent  # the joints of every estimate (the two threads may interleave)
     m = h.markers[-1].markers
     assert [mk.id for mk in m] == [0, 1] and m[0].lifetime.nanosec == 500_000_000 and len(m[1].points) == 46
     assert h.spin_until(lambda: "inference p95 (ms)" in h.last_diag(), 3.0)
     d = h.last_diag()
     for key in ("rate image (Hz)", "age pose (s)", "window fill", "latency p95 (ms)", "device", "checkpoint",
-                "dropped steps (superseded windows)", "used interactee", "used scene", "clock"):  # fmt: skip
+                "dropped steps (superseded windows)", "used interactee", "used scene", "clock",
+                "latest-window publish p95 (ms)"):  # fmt: skip
         assert key in d, key
+    assert d["between frames"] == "latest"
+    n_latest = int(d["frames published from the latest window"])
+    n_window = int(d["frames published by their own window"])
+    assert n_latest > 0 and n_window > 0 and n_latest + n_window == int(d["frames published"])
     assert d["clock"] == "image" and d["headset pose"] == "tracked" and d["window fill"] == "1.00"
     assert float(d["rate image (Hz)"]) > 10
 
 
 def test_without_images_steps_on_interactee_stamps(ros, ckpt):
-    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, clock_timeout=0.2)))
+    # between_frames window: every frame waits for a window that covers it, so they come in stamp order
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, clock_timeout=0.2,
+                                                          between_frames="window")))  # fmt: skip
     try:
         h.wait_connected()
         h.spin_for(0.3)
-        sent = h.stream_frames(24, image=False, pose=False)
+        sent = h.stream_frames(24, image=False, pose=False)  # the last window (frame 23) covers every frame
         assert h.spin_until(lambda: len(h.estimates) >= 24)
-        assert stamps_of(h.estimates) == sent
+        assert stamps_of(h.estimates) == sent and h.node.core.published_latest == 0
         n = len(h.diags)
         assert h.spin_until(lambda: len(h.diags) > n, 3.0)  # a report after the last window
         status = [s for d in h.diags for s in d.status][-1]
@@ -200,7 +214,7 @@ def test_parameters_are_described_and_validated(harness):
     bad = [
         ("stride", 0), ("device", "tpu"), ("num_samples", 0), ("num_inference_steps", 5000), ("guidance_scale", -1.0),
         ("interactee_timeout", 0.0), ("world_frame", ""), ("world_frame", "/world"), ("use_scene", "yes"),
-        ("checkpoint", "/nonexistent/ckpt"),
+        ("checkpoint", "/nonexistent/ckpt"), ("between_frames", "sometimes"),
     ]  # fmt: skip
     for name, value in bad:
         res = node.set_parameters([Parameter(name, value=value)])[0]

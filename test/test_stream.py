@@ -18,6 +18,7 @@ from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.rotations import np_aa_to_mat, np_mat_to_aa
 from seeme_ros.metrics import accel_error
 from seeme_ros.stream import (
+    EXTRAPOLATE_EXTRA,
     StreamConfig,
     StreamWorker,
     WindowStream,
@@ -99,6 +100,125 @@ def test_every_frame_gets_exactly_one_estimate(estimator):
     # the published joints are FK of the published parameters, in the world frame
     j, _ = fk.sequence_joints(frames[-1].smpl)
     np.testing.assert_allclose(j[0], frames[-1].joints, atol=1e-4)
+
+
+def moving_feed(stream, i, bodies=True):
+    """One frame of a wearer walking along +x (headset pose, interactee), through ``step``."""
+    t = T0 + i * DT_NS
+    stream.push_pose(t, [0.03 * i, 0.0, 1.6], [0, 0, 0, 1])
+    if bodies:
+        stream.push_interactee(t, "a", body(2.0, 0.0))
+    return stream.step(t, arrival=time.monotonic())
+
+
+def test_between_frames_latest_publishes_at_arrival_from_the_latest_window(estimator):
+    stride = 3
+    s = WindowStream(StreamConfig(stride=stride, num_inference_steps=2, between_frames="latest"),
+                     estimator.window_cfg)  # fmt: skip
+    with pytest.raises(RuntimeError, match="step"):
+        s.push_frame(T0)
+    steps = [moving_feed(s, i) for i in range(16)]
+    # before the first window completes nothing can be estimated: the frames wait for it
+    assert all(st.estimate is None for st in steps) and steps[-1].job is not None
+    first = s.run(steps[-1].job, estimator).frames
+    assert [f.index for f in first] == list(range(16)) and all(f.source == "window" for f in first)
+    last = first[-1]
+    vel = last.smpl.transl[0] - first[-2].smpl.transl[0]  # the first window is not blended: its own velocity
+    assert np.linalg.norm(vel) > 0
+    published = list(first)
+    late = []  # (step, frames since the window's last frame)
+    for i in range(16, 24):  # the worker is busy: jobs 18 and 21 wait, so frames up to 23 come from window 15
+        st = moving_feed(s, i)
+        if (i - 15) % stride == 0:
+            assert st.job is not None and st.estimate is None  # a trigger frame waits for its own window
+            late.append(st.job)
+            continue
+        e = st.estimate
+        assert e is not None and e.index == i and e.stamp_ns == T0 + i * DT_NS and e.source == "latest"
+        k = min(i - 15, stride + EXTRAPOLATE_EXTRA)  # clamped: beyond that the translation is held
+        assert e.extrapolated_frames == k and e.window_index == last.window_index
+        np.testing.assert_array_equal(e.smpl.global_orient, last.smpl.global_orient)  # pose held
+        np.testing.assert_array_equal(e.smpl.body_pose, last.smpl.body_pose)
+        np.testing.assert_allclose(e.smpl.transl[0], last.smpl.transl[0] + k * vel, atol=1e-6)
+        np.testing.assert_allclose(e.joints, last.joints + k * vel, atol=1e-6)
+        j, _ = fk.sequence_joints(e.smpl)  # the shifted joints are the FK of the published parameters
+        np.testing.assert_allclose(j[0], e.joints, atol=1e-4)
+        assert e.used_interactee == last.used_interactee and e.interactee_id == last.interactee_id
+        published.append(e)
+    assert [e.extrapolated_frames for e in published[16:]] == [1, 2, 4, 5, 5, 5]
+    w = WindowStream(StreamConfig(stride=stride, between_frames="window"), estimator.window_cfg)
+    assert all(moving_feed(w, i).estimate is None for i in range(20))  # "window": nothing at arrival
+    # job 18 is superseded by job 21 in the worker's queue: its trigger frame comes from the latest window now
+    e = s.estimate_superseded(late[0])
+    assert e.index == 18 and e.source == "latest" and e.extrapolated_frames == 3
+    assert s.estimate_superseded(late[0]) is None  # once
+    published.append(e)
+    frames = s.run(late[1], estimator).frames  # window 21 publishes its trigger frame only: the others are out
+    assert [f.index for f in frames] == [21] and frames[0].source == "window"
+    published += frames
+    assert s.estimate_superseded(late[1]) is None  # a window's own frame is never published twice
+    job = moving_feed(s, 24).job
+    e = moving_feed(s, 25).estimate  # now from window 21, while window 24 runs
+    assert e.extrapolated_frames == 4 and e.window_index == published[-1].window_index
+    published.append(e)
+    published += s.run(job, estimator).frames
+    assert published[-1].index == 24
+    assert sorted(f.index for f in published) == list(range(26))  # each frame exactly once
+    assert s.counters.frames_published == 26 and s.counters.frames_dropped == 0
+    assert s.counters.frames_from_latest == 8 and s.counters.frames_from_window == 18
+
+
+def test_between_frames_step_is_cheap(estimator, capsys):
+    s = WindowStream(StreamConfig(stride=10, num_inference_steps=2, between_frames="latest"),
+                     estimator.window_cfg)  # fmt: skip
+    job = [st.job for i in range(16) if (st := moving_feed(s, i)).job is not None][-1]
+    s.run(job, estimator)
+    times = []
+    for i in range(16, 25):
+        t0 = time.perf_counter()
+        st = moving_feed(s, i)
+        times.append((time.perf_counter() - t0) * 1e3)
+        assert st.estimate is not None
+    with capsys.disabled():
+        print(f"\nbetween frame (pose + interactee + step from the latest window): median {np.median(times):.3f} ms")
+    assert np.median(times) < 2.0
+
+
+@pytest.mark.parametrize("between", ["window", "latest"])
+def test_worker_publishes_every_frame_exactly_once(estimator, between):
+    """Frames arrive faster than windows finish (windows superseded): every frame is published once, in both modes;
+    with "latest" the frames between windows, and superseded trigger frames, come at arrival."""
+    s = WindowStream(StreamConfig(stride=2, num_inference_steps=4, between_frames=between), estimator.window_cfg)
+    got, lock = [], threading.Lock()
+
+    def on_result(r):
+        with lock:
+            got.extend(r.frames)
+
+    s.warmup(estimator)
+    w = StreamWorker(s, estimator, on_result)
+    try:
+        for i in range(60):
+            st = moving_feed(s, i, bodies=False)
+            with lock:
+                if st.estimate is not None:
+                    got.append(st.estimate)
+                if st.job is not None and (old := w.submit(st.job)) is not None:
+                    if (e := s.estimate_superseded(old)) is not None:
+                        got.append(e)
+            time.sleep(0.003)
+        assert w.wait_idle(60)
+    finally:
+        w.stop()
+    idx = [f.index for f in got]
+    c = s.counters
+    # once each; a frame is lost (counted as dropped) only when a loaded machine puts the worker a window behind
+    assert len(set(idx)) == len(idx) and len(idx) + c.frames_dropped == 60 and idx[-1] == 59, c
+    if between == "window":
+        assert idx == sorted(idx) and c.frames_from_latest == 0, c
+    else:
+        assert c.frames_from_latest > 0, c
+    assert w.errors == 0 and c.frames_published == c.frames_from_window + c.frames_from_latest == len(idx)
 
 
 def test_slerp_resampling_of_interactee():

@@ -4,7 +4,10 @@ Topics (defaults, remappable): in ``/headset/image`` (the clock), ``/headset/pos
 ``/scene/points`` (latched); out ``/wearer/estimate``, ``/wearer/joints``, ``/wearer/markers``, ``/diagnostics``
 (and ``/tf`` when tf2_msgs is importable). The sliding window itself is ``seeme_ros.stream``; this module only turns
 messages into numpy, validates them, and publishes what the worker thread returns. Callbacks stay cheap: every
-window runs on ``stream.StreamWorker``'s thread; the executor is a SingleThreadedExecutor.
+window runs on ``stream.StreamWorker``'s thread; the executor is a SingleThreadedExecutor. With
+``between_frames:=latest`` the image callback also publishes the frames that get no window of their own (between
+strides, superseded windows) right away from the latest completed window (no FK, no torch; its time is in the
+diagnostics as "latest-window publish p95").
 
 ``SeemeCore`` holds everything and is shared by the plain node (``SeemeNode``) and the managed one
 (``seeme_ros.ros.lifecycle_node``).
@@ -80,8 +83,15 @@ PARAMS: tuple[Param, ...] = (
           _one_of("cpu", "cuda", "auto")),
     Param("window_frames", 0, "Frames per window; 0 = the checkpoint's (any other value must equal it).", False,
           int_range=(0, 1000)),
-    Param("stride", 1, "A new window every this many headset frames (frames in between come from the latest window).",
+    Param("stride", 2, "A new window every this many headset frames (frames in between: see between_frames). 2 "
+          "gave a lower p95 latency than 1 on 2 CPU cores (seeme-bench live, README).",
           False, int_range=(1, 1000)),
+    Param("between_frames", "window", "Frames that start no window (between strides, or whose window was superseded): "
+          "'latest' = published at arrival from the latest completed window (its last pose held, translation "
+          "extrapolated at its last velocity for at most stride + 2 frames, no FK); 'window' = published by the next "
+          "window that covers them (later, from a window that saw them). 'latest' lowers latency but can publish "
+          "estimates out of stamp order (each stamp still exactly once): a known limitation.", True,
+          _one_of("latest", "window")),
     Param("num_samples", 1, "Diffusion samples per window (> 1 gives joint_std and samples).", True, int_range=(1, 64)),
     Param("num_inference_steps", 20, "DDIM steps per window.", True, int_range=(1, 1000)),
     Param("guidance_scale", 1.0, "Classifier-free guidance scale (1.0 = off, > 1 doubles the denoiser batch).", True,
@@ -100,7 +110,8 @@ PARAMS: tuple[Param, ...] = (
     Param("camera_frame", "headset", "Frame of the headset body (REP 103, x forward); inputs in this frame (or its "
           "'<camera_frame>_optical' frame) are moved into the world with the headset pose.", False, _frame_name),
     Param("publish_samples", False, "Put the K diffusion samples into every WearerEstimate.", True),
-    Param("warm_strength", 0.5, "Warm start from the previous window (0 = independent windows).", True,
+    Param("warm_strength", 0.0, "Warm start from the previous window (0 = off; measured: 0.5 cost +48 mm MPJPE "
+          "with the shipped checkpoint; blend_frames alone removes most of the seam jitter).", True,
           float_range=(0.0, 1.0)),
     Param("blend_frames", 4, "Frames over which a window boundary offset is blended out (0 = off).", True,
           int_range=(0, 1000)),
@@ -167,7 +178,10 @@ class SeemeCore:
         self.started_wall = time.monotonic()
         self.clock_source = "image"
         self.image_frame = ""
-        self.published = 0
+        self.published_window = 0  # frames published by their own window (worker thread)
+        self.published_latest = 0  # frames published at arrival from the latest window (executor thread)
+        self.latest_publish_ms: deque[float] = deque(maxlen=600)  # callback time of those (claim + publish)
+        self._marker_stamp = -1  # markers / TF follow the newest published frame
         self._resets_seen = 0
         for p in PARAMS:
             node.declare_parameter(p.name, p.default, _descriptor(p))
@@ -176,6 +190,10 @@ class SeemeCore:
             self.log.error(f"invalid parameter: {reason}")
         self._bad_initial = bad
         node.add_on_set_parameters_callback(self._on_set_parameters)
+
+    @property
+    def published(self) -> int:
+        return self.published_window + self.published_latest
 
     # --- parameters -----------------------------------------------------------------------------------------------
 
@@ -206,14 +224,15 @@ class SeemeCore:
             use_scene=v["use_scene"], use_interactee=v["use_interactee"], scene_points=v["scene_points"],
             scene_crop_radius=float(v["scene_crop_radius"]), interactee_timeout=float(v["interactee_timeout"]),
             warm_strength=float(v["warm_strength"]), blend_frames=v["blend_frames"],
-            publish_samples=v["publish_samples"],
+            publish_samples=v["publish_samples"], between_frames=v["between_frames"],
         )  # fmt: skip
 
     def _apply_runtime(self, values: dict) -> None:
         new = self._stream_config(values)
         cfg = self.stream.cfg
         for name in ("num_samples", "num_inference_steps", "guidance_scale", "seed", "use_scene", "use_interactee",
-                     "interactee_timeout", "warm_strength", "blend_frames", "publish_samples"):  # fmt: skip
+                     "interactee_timeout", "warm_strength", "blend_frames", "publish_samples",
+                     "between_frames"):  # fmt: skip
             setattr(cfg, name, getattr(new, name))
 
     # --- configure / activate -------------------------------------------------------------------------------------
@@ -332,13 +351,29 @@ class SeemeCore:
         return True
 
     def _push_frame(self, stamp_ns: int, arrival: float) -> None:
-        job = self.stream.push_frame(stamp_ns, arrival)
+        t0 = time.perf_counter()
+        step = self.stream.step(stamp_ns, arrival)
         if self.stream.counters.resets != self._resets_seen:
             self._resets_seen = self.stream.counters.resets
+            self._marker_stamp = -1
             self.rejected["time_backwards"] += 1
             self.log.warning("time went backwards (looping bag?): window reset", throttle_duration_sec=5.0)
-        if job is not None:
-            self.worker.submit(job)
+        if step.estimate is not None:
+            self._publish_latest(step.estimate, t0)
+        if step.job is not None:
+            replaced = self.worker.submit(step.job)
+            if replaced is not None:  # its trigger frame will not get its own window
+                estimate = self.stream.estimate_superseded(replaced)
+                if estimate is not None:
+                    self._publish_latest(estimate, t0)
+
+    def _publish_latest(self, frame, t0: float) -> None:
+        """A frame estimated from the latest window, published from the callback (cheap: no FK, no torch); records
+        the callback's time since ``t0`` (its start)."""
+        if self.active and self._pubs:
+            self._publish([frame], visuals=False)
+            self.published_latest += 1
+        self.latest_publish_ms.append((time.perf_counter() - t0) * 1e3)
 
     def _on_image(self, msg: Image) -> None:
         if not self.active:
@@ -415,11 +450,18 @@ class SeemeCore:
         self.last_result = result
         if not result.frames or not self.active or not self._pubs:
             return
+        self._publish(result.frames)
+        self.published_window += len(result.frames)
+
+    def _publish(self, frames_, visuals: bool = True) -> None:
+        """Estimate + joints of every frame; with ``visuals`` markers and TF of the last one when it is the newest
+        such frame. Frames from the latest window skip the visuals (they would double the callback's time; markers
+        and TF then follow the windows, at 30 / stride Hz)."""
         world = self.param("world_frame")
         pubs = self._pubs
         from seeme_msgs.msg import WearerEstimate
 
-        for f in result.frames:
+        for f in frames_:
             header = cv.make_header(f.stamp_ns, world)
             msg = cv.wearer_estimate_msg(f, header, WearerEstimate)
             latency = (time.monotonic() - f.arrival) * 1e3
@@ -428,8 +470,15 @@ class SeemeCore:
             pubs["joints"].publish(cv.joints_pose_array(f, header))
             self.latency_ms.append(latency)
             self.rates["estimate"].tick()
-            self.published += 1
-        last = result.frames[-1]
+        if not visuals:
+            return
+        last = frames_[-1]
+        with self._lock:
+            newest = last.stamp_ns > self._marker_stamp
+            if newest:
+                self._marker_stamp = last.stamp_ns
+        if not newest:
+            return
         header = cv.make_header(last.stamp_ns, world)
         pubs["markers"].publish(skeleton_markers(last.joints, header, self.param("marker_lifetime")))
         if "tf" in pubs:
@@ -459,6 +508,9 @@ class SeemeCore:
             rep.add("stride", str(self.stream.cfg.stride))
             rep.add("frames", str(c.frames))
             rep.add("frames published", str(self.published))
+            rep.add("between frames", self.stream.cfg.between_frames)
+            rep.add("frames published from the latest window", str(self.published_latest))
+            rep.add("frames published by their own window", str(self.published_window))
             rep.add("dropped frames", str(c.frames_dropped))
             rep.add("dropped steps (superseded windows)", str(c.windows_superseded))
             rep.add("window resets", str(c.resets))
@@ -469,6 +521,8 @@ class SeemeCore:
             rep.add("window p95 (ms)", f"{percentile(self.worker.total_ms, 95):.1f}")
         rep.add("latency p50 (ms)", f"{percentile(self.latency_ms, 50):.1f}")
         rep.add("latency p95 (ms)", f"{percentile(self.latency_ms, 95):.1f}")
+        if self.latest_publish_ms:
+            rep.add("latest-window publish p95 (ms)", f"{percentile(self.latest_publish_ms, 95):.2f}")
         if self.estimator is not None:
             rep.add("device", str(self.estimator.device))
             rep.add("checkpoint", self.estimator.checkpoint_id)
