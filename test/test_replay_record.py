@@ -25,6 +25,26 @@ from seeme_ros.ros import qos
 N = 45
 
 
+def wait_for_graph(condition, timeout: float = 30.0) -> None:
+    """Spin a probe node in this process until `condition(node)` holds on the ROS graph, then let matching settle."""
+    import time
+
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        probe = rclpy.create_node("replay_record_probe", context=context)
+        end = time.monotonic() + timeout
+        while not condition(probe):
+            assert time.monotonic() < end, "the ROS graph never reached the expected state"
+            time.sleep(0.1)
+        time.sleep(1.0)
+        probe.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
 def write_input_bag(path, storage):
     with BagWriter(path, storage) as w:
         w.add_topic("/headset/image", "sensor_msgs/msg/Image", [qos.qos_to_bag(qos.IMAGE)])
@@ -58,9 +78,15 @@ def test_replay_node_record(tmp_path, ckpt, storage):  # noqa: F811
                                 storage, "--topics", "/wearer/estimate", "/scene/points"], env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
         wait_for_line(rec, "recording to")
+        # the recorder matched with the node's estimate publisher before anything is played: the first window's
+        # frames are published in one burst, and a late match on a busy machine would miss them
+        wait_for_graph(lambda n: n.count_subscribers("/wearer/estimate") >= 1
+                       and n.count_publishers("/wearer/estimate") >= 1)  # fmt: skip
         # every input topic matched by the node first (a fixed delay alone loses the first frames on a busy machine)
+        # --linger: the bag ends with a best-effort image; a replay that exits right after publishing it can take it
+        # along (measured: the node saw 44 of 45 frames in 2 of 8 runs without it)
         play = subprocess.run([sys.executable, "-m", "seeme_ros.cli.replay", str(tmp_path / "in"),
-                               "--wait-subscribers", "30", "--delay", "1"],
+                               "--wait-subscribers", "30", "--delay", "1", "--linger", "1"],
                               env=env, capture_output=True, text=True, timeout=120)  # fmt: skip
         assert play.returncode == 0, play.stdout + play.stderr
         assert f"published {3 * N + 1} messages" in play.stdout
@@ -70,12 +96,15 @@ def test_replay_node_record(tmp_path, ckpt, storage):  # noqa: F811
     finally:
         rc_rec = stop(rec) if rec is not None else None
         rc_node = stop(node)
-    assert rc_rec == 0 and rc_node == 0, rec.stdout.read()
+    logs = f"recorder:\n{rec.stdout.read()}\nnode:\n{node.stdout.read()}"
+    assert rc_rec == 0 and rc_node == 0, logs
     with BagReader(tmp_path / "out") as r:
         topics = r.topics()
         est = [deserialize_message(m.rawdata, WearerEstimate) for m in r.messages(["/wearer/estimate"])]
         assert topics["/scene/points"].count == 1
         assert topics["/scene/points"].qos[0].durability.name == "TRANSIENT_LOCAL"
-    assert [cv.stamp_to_ns(e.header.stamp) for e in est] == stamps
+    got = [cv.stamp_to_ns(e.header.stamp) for e in est]
+    # in order: the recorder writes in arrival order, the node publishes in frame order
+    assert got == stamps, f"frames recorded, in order: {[round((t - T0) / DT_NS) for t in got]}\n{logs}"
     assert all(e.header.frame_id == "world" for e in est)
     assert est[-1].used_scene and est[-1].used_interactee and est[-1].interactee_id == "a"

@@ -33,21 +33,29 @@ def parse_args(argv=None):
     p.add_argument("--delay", type=float, default=0.0, help="wait S seconds after creating publishers (discovery)")
     p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                    help="first wait up to S seconds until every played topic has a subscriber (0 = do not wait)")
+    p.add_argument("--linger", type=float, default=1.0, metavar="S",
+                   help="after the last message keep the publishers up for S seconds (default 1.0): subscribers "
+                        "still take the last messages, late joiners still get latched topics; reliable publishers "
+                        "end early once every subscriber acknowledged everything (0 = exit at once)")
     args = p.parse_args(argv)
     if args.rate <= 0:
         p.error("--rate must be > 0")
     if args.start_offset < 0:
         p.error("--start-offset must be >= 0")
+    if args.linger < 0:
+        p.error("--linger must be >= 0")
     return args
 
 
 def play(node, bag: str, rate: float = 1.0, loop: bool = False, topics=None, start_offset: float = 0.0,
          delay: float = 0.0, stop: threading.Event | None = None, spin=None, on_publish=None,
-         wait_subscribers: float = 0.0) -> int:  # fmt: skip
+         wait_subscribers: float = 0.0, linger: float = 0.0) -> int:  # fmt: skip
     """Publish the bag from ``node``; returns the number of messages published. ``spin(timeout)`` keeps the
     caller's executor turning while waiting (default: sleep); ``on_publish(BagMessage)`` runs after each publish.
     ``wait_subscribers``: first wait up to this many seconds until every publisher has a subscriber (then
-    ``delay``)."""
+    ``delay``). ``linger``: after the last message keep the publishers up this long (a publisher destroyed right
+    after its last message can take that message with it: a best-effort one is not acknowledged, and a reliable
+    one not yet acknowledged is not resent); ends early once every publisher is reliable and fully acknowledged."""
     from seeme_ros.ros.qos import qos_from_bag
 
     stop = stop or threading.Event()
@@ -82,7 +90,23 @@ def play(node, bag: str, rate: float = 1.0, loop: bool = False, topics=None, sta
                     on_publish(m)
             if not loop:
                 break
+        end = time.monotonic() + linger
+        pending = list(pubs.values())
+        while not stop.is_set() and (left := end - time.monotonic()) > 0:
+            pending = [p for p in pending if not _all_acked(p)]
+            if not pending:
+                break
+            wait(min(left, 0.05))
     return published
+
+
+def _all_acked(pub) -> bool:
+    """A reliable publisher whose every matched subscription acknowledged everything; never a best-effort one (it
+    gets no acknowledgements: only time lets its subscribers take the last messages)."""
+    from rclpy.duration import Duration
+    from rclpy.qos import ReliabilityPolicy
+
+    return pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE and pub.wait_for_all_acked(Duration(seconds=0))
 
 
 def main(argv=None) -> int:
@@ -101,8 +125,8 @@ def main(argv=None) -> int:
     ex.add_node(node)
     try:
         n = play(node, args.bag, args.rate, args.loop, args.topics, args.start_offset, args.delay, stop,
-                 spin=lambda t: ex.spin_once(timeout_sec=t), wait_subscribers=args.wait_subscribers)  # fmt: skip
-        # keep latched topics available a moment for late joiners, unless interrupted
+                 spin=lambda t: ex.spin_once(timeout_sec=t), wait_subscribers=args.wait_subscribers,
+                 linger=args.linger)  # fmt: skip
         print(f"seeme-replay: published {n} messages from {args.bag}", flush=True)
     finally:
         ex.shutdown()
