@@ -5,7 +5,10 @@ seeme_node:
     checkpoint: ""              # "" = the shipped checkpoint (seeme_ros/checkpoints/default)
     device: cpu                 # cpu | cuda | auto
     window_frames: 0            # 0 = the checkpoint's window (60 frames for the paper config)
-    stride: 1                   # a new window every frame; a busy worker skips windows (newest wins)
+    stride: 2                   # a new window every 2nd frame; a busy worker skips windows (newest wins)
+    between_frames: window      # window = frames between windows wait for the next window that covers them (in
+                                # stamp order); latest = published at arrival from the latest window (lower
+                                # latency, but estimates can leave out of stamp order: a known limitation)
     num_samples: 1
     num_inference_steps: 20
     guidance_scale: 1.0
@@ -19,7 +22,7 @@ seeme_node:
     world_frame: world
     camera_frame: headset
     publish_samples: false
-    warm_strength: 0.5
+    warm_strength: 0.0
     blend_frames: 4
     max_scene_points: 5000000
     marker_lifetime: 0.5
@@ -29,7 +32,8 @@ seeme_lifecycle_node:
     checkpoint: ""
     device: cpu
     window_frames: 0
-    stride: 1
+    stride: 2
+    between_frames: window
     num_samples: 1
     num_inference_steps: 20
     guidance_scale: 1.0
@@ -43,7 +47,7 @@ seeme_lifecycle_node:
     world_frame: world
     camera_frame: headset
     publish_samples: false
-    warm_strength: 0.5
+    warm_strength: 0.0
     blend_frames: 4
     max_scene_points: 5000000
     marker_lifetime: 0.5

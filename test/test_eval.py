@@ -303,7 +303,7 @@ def test_continuity_options_act_on_overlapping_windows_only(ckpt, tmp_path):
 
     off = ["--warm-strength", "0", "--blend-frames", "0"]
     a, b = run("a"), run("b", *off)
-    assert (a["warm_strength"], a["blend_frames"], b["warm_strength"], b["blend_frames"]) == (0.5, 4, 0.0, 0)
+    assert (a["warm_strength"], a["blend_frames"], b["warm_strength"], b["blend_frames"]) == (0.0, 4, 0.0, 0)
     assert a["settings"] == b["settings"]  # stride F: no overlap, nothing to warm-start or blend
     c, d = run("c", "--stride", "4"), run("d", "--stride", "4", *off)
     assert c["stride"] == 4 and c["settings"]["full"]["windows"] == d["settings"]["full"]["windows"]

@@ -52,9 +52,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, help="DDIM steps (default: the checkpoint's)")
     p.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale (1.0 = off)")
     p.add_argument("--stride", type=int, default=0, help="frames between windows (default: the window length)")
-    p.add_argument("--warm-strength", type=float, default=0.5,
-                   help="stream warm start from the previous window, 0..1 (0: independent windows; default 0.5, the "
-                        "node's); acts only with --stride below the window length")
+    p.add_argument("--warm-strength", type=float, default=0.0,
+                   help="stream warm start from the previous window, 0..1 (default 0, the node's: off); acts only "
+                        "with --stride below the window length")
     p.add_argument("--blend-frames", type=int, default=4,
                    help="stream boundary blending over N frames (0: off; default 4, the node's); acts only with "
                         "--stride below the window length")

@@ -64,7 +64,7 @@ class EvalOptions:
     guidance: float = 1.0
     seed: int = 0
     stride: int = 0  # 0: the window length F (non-overlapping windows)
-    warm_strength: float = 0.5  # the stream's warm start between overlapping windows (0: independent windows)
+    warm_strength: float = 0.0  # the stream's warm start between overlapping windows (0: independent windows)
     blend_frames: int = 4  # the stream's boundary blending (0: off); both only act when stride < F
 
 
