@@ -746,7 +746,8 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="seeme-demo", description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=None,
                    help=f"seconds of headset stream (default {DEFAULT_DURATION_S:.0f}; with --bag: the whole bag)")
-    p.add_argument("--seed", type=int, default=0, help="synthetic episode seed (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="synthetic episode seed (default: the first test-split episode, unseen in training)")
     p.add_argument("--scenario", choices=SCENARIOS, default=None, help="force the episode's scenario")
     p.add_argument("--bag", type=Path, default=None, help="replay the inputs from this rosbag2 instead")
     p.add_argument("--out", type=Path, default=None, help="output folder (default ./demo_out/<timestamp>)")
@@ -814,6 +815,10 @@ def main(argv=None) -> int:
         if out_dir.exists() and any(out_dir.iterdir()):
             raise DemoError(f"output folder {out_dir} exists and is not empty")
         params = node_parameters(args.checkpoint, dict(args.param))
+        if args.seed is None:  # an episode the shipped model never saw in training
+            from seeme_ros.data.synthetic import split_seeds
+
+            args.seed = split_seeds("test", 1)[0]
         created = not out_dir.exists()
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = SessionSettings(
