@@ -38,7 +38,7 @@ lint: setup
 
 test: setup
 	$(VENV)/bin/ruff check seeme_ros test tools setup.py
-	$(PY) -m pytest test -q
+	$(PY) -m pytest test
 
 demo: setup
 	$(VENV)/bin/seeme-demo
