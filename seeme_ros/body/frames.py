@@ -20,6 +20,10 @@ DEFAULT_EYE_OFFSET = (0.09, 0.07)  # (forward, up) metres from the SMPL head joi
 _VERTICAL_EPS = 1e-6
 
 
+# REP 103 optical frame (z forward, x right, y down) -> body frame (x forward, y left, z up): the rotation that moves
+# a pose given in a camera's `<frame>_optical` frame into its body frame.
+R_BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
 def canonical_frame(camera_pos, camera_quat) -> tuple[np.ndarray, np.ndarray]:
     """Canonical window frame of a headset pose: (R (3, 3) yaw-only, origin (3,)), canonical -> world.
 

@@ -444,7 +444,6 @@ def interactee_world(data, body_model=None) -> dict[int, object]:
     """Interactee samples moved into the world frame with the headset pose at their stamp (exact or nearest)."""
     from seeme_ros.body import frames
     from seeme_ros.body.rotations import np_quat_xyzw_to_mat
-    from seeme_ros.ros.node import R_BODY_FROM_OPTICAL
 
     pose_t = np.asarray(sorted(data.poses), np.int64)
     out = {}
@@ -456,7 +455,7 @@ def interactee_world(data, body_model=None) -> dict[int, object]:
         if pose_t.size == 0:
             continue
         if rec.frame_id.endswith("_optical"):
-            seq = frames.sequence_to_frame(seq, R_BODY_FROM_OPTICAL, np.zeros(3), body_model)
+            seq = frames.sequence_to_frame(seq, frames.R_BODY_FROM_OPTICAL, np.zeros(3), body_model)
         k = int(np.clip(np.searchsorted(pose_t, stamp), 0, pose_t.size - 1))
         if k > 0 and abs(pose_t[k - 1] - stamp) < abs(pose_t[k] - stamp):
             k -= 1

@@ -31,8 +31,6 @@ from seeme_ros.eval.inputs import BODY_ID, EvalInputs, match_stamps
 POSE, INTERACTEE, SCENE, IMAGE = "/headset/pose", "/interactee/body", "/scene/points", "/headset/image"
 GROUND_TRUTH, INTERACTEE_GT = "/wearer/ground_truth", "/interactee/ground_truth"
 WORLD, HEADSET = "world", "headset"
-# optical camera (z forward, x right, y down) -> headset body frame (x forward, y left, z up)
-R_BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 class BagInputError(ValueError):
@@ -213,7 +211,7 @@ def read_eval_bag(path, clock: str = "auto", body_model=None) -> tuple[EvalInput
                     seq = cv.smpl_from_msg(msg.smpl)
                     fid = msg.header.frame_id
                     if fid.endswith("_optical"):
-                        seq = frames.sequence_to_frame(seq, R_BODY_FROM_OPTICAL, np.zeros(3), body_model)
+                        seq = frames.sequence_to_frame(seq, frames.R_BODY_FROM_OPTICAL, np.zeros(3), body_model)
                     inter_ns.append(stamp)
                     inter_seqs.append(seq)
                     inter_cam.append(fid != (world or WORLD))

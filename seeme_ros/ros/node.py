@@ -45,8 +45,6 @@ except ImportError:  # pragma: no cover - depends on the installation
     TFMessage = None
 
 NODE_NAME = "seeme_node"
-# REP 103 optical frame (z forward, x right, y down) -> body frame (x forward, y left, z up)
-R_BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -416,7 +414,7 @@ class SeemeCore:
             self._reject("interactee", "empty body_id")
             return
         if frame_id == f"{cam}_optical":
-            seq = frames.sequence_to_frame(seq, R_BODY_FROM_OPTICAL, np.zeros(3), self.estimator.body_model)
+            seq = frames.sequence_to_frame(seq, frames.R_BODY_FROM_OPTICAL, np.zeros(3), self.estimator.body_model)
         stamp = cv.stamp_to_ns(msg.header.stamp)
         self.rates["interactee"].tick(arrival)
         self.stream.push_interactee(stamp, msg.body_id, seq, in_camera_frame=frame_id != world)
