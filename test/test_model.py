@@ -267,3 +267,21 @@ def test_shipped_checkpoint_loads_and_matches_default_config():
     out = est.estimate(win, num_samples=2, steps=5, seed=0)
     assert out.joints.shape == (2, est.window_cfg.frames, 24, 3) and np.isfinite(out.joints).all()
     assert out.used_interactee and out.used_scene
+
+
+def test_shipped_camera_checkpoint_uses_the_headset_trajectory():
+    """checkpoints/camera: default_camera.yaml (the headset trajectory as a third condition); the trajectory given to
+    the model changes the estimate."""
+    from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT
+
+    est = Estimator.from_checkpoint(DEFAULT_CHECKPOINT.parent / "camera")
+    assert est.cfg == ModelConfig.load("model/default_camera") and est.window_cfg.use_camera_trajectory
+    rng = np.random.default_rng(1)
+    cam_pos, cam_quat, inter, scene = _world_inputs(rng, est.window_cfg.frames)
+    win = make_window(cam_pos, cam_quat, inter, scene, est.window_cfg, rng)
+    walked = cam_pos + np.linspace(0.0, 1.5, len(cam_pos))[:, None] * np.array([1.0, 0.0, 0.0])
+    win_walk = make_window(walked, cam_quat, inter, scene, est.window_cfg, np.random.default_rng(1))
+    still, moving = (est.estimate(w, num_samples=1, steps=5, seed=0) for w in (win, win_walk))
+    assert np.isfinite(moving.joints).all()
+    travel = lambda e: np.linalg.norm(e.mean.transl[-1, :2] - e.mean.transl[0, :2])  # noqa: E731
+    assert travel(moving) > travel(still) + 0.5  # the estimate follows the walking headset
