@@ -254,11 +254,7 @@ def test_full_pipeline_is_equivariant_to_world_yaw_and_translation():
 
 
 def test_shipped_checkpoint_loads_and_matches_default_config():
-    from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT
-
-    if not (DEFAULT_CHECKPOINT / "model.safetensors").is_file():
-        pytest.skip("no shipped checkpoint in this tree")
-    est = Estimator.from_checkpoint()
+    est = Estimator.from_checkpoint()  # the package ships it: a missing checkpoint must fail, not skip
     assert est.cfg == ModelConfig.load("default")  # the shipped weights were trained with config/model/default.yaml
     assert est.metadata["stage"] == "full"
     rng = np.random.default_rng(0)
