@@ -326,3 +326,21 @@ def test_headset_pose_for_an_upright_person_facing_x():
     np.testing.assert_allclose(Rotation.from_quat(quat2[1]).as_matrix()[:, 0], [0, -1, 0], atol=1e-6)
     R, _ = frames.canonical_frame(pos2[0], quat2[0])
     np.testing.assert_allclose(R, rotations.yaw_matrix(-np.pi / 2), atol=1e-6)
+
+
+def test_sequence_index_arrays_masks_and_concat():
+    rng = np.random.default_rng(3)
+    seq = SmplSequence(rng.normal(size=(5, 3)), rng.normal(size=(5, 23, 3)), rng.normal(size=(5, 3)),
+                       betas=np.arange(10), gender="female")  # fmt: skip
+    picked = seq[np.array([4, 0, 2])]
+    np.testing.assert_array_equal(picked.transl, seq.transl[[4, 0, 2]])
+    assert picked.gender == "female" and len(seq[np.array([True, False, True, False, False])]) == 2
+    with pytest.raises(IndexError):
+        seq[np.ones(4, bool)]
+    with pytest.raises(TypeError):
+        seq[np.array([0.5])]
+    back = SmplSequence.concat([seq[0:2], seq[2:5]])
+    np.testing.assert_array_equal(back.body_pose, seq.body_pose)
+    np.testing.assert_array_equal(back.betas, seq.betas)
+    with pytest.raises(ValueError):
+        SmplSequence.concat([])

@@ -38,16 +38,23 @@ class SmplSequence:
     def __len__(self) -> int:
         return int(self.global_orient.shape[0])
 
-    def __getitem__(self, index: slice | int) -> SmplSequence:
-        """Frame range (``seq[a:b]``, with step) or a single frame kept as a length-1 sequence (``seq[i]``)."""
+    def __getitem__(self, index) -> SmplSequence:
+        """Frame range (``seq[a:b]``, with step), a single frame kept as a length-1 sequence (``seq[i]``), or the
+        frames picked by an integer index array or a boolean mask (``seq[np.flatnonzero(valid)]``, ``seq[valid]``)."""
         if isinstance(index, (int, np.integer)):
             n = len(self)
             i = int(index) + n if index < 0 else int(index)
             if not 0 <= i < n:
                 raise IndexError(f"frame {index} out of range for a sequence of {n} frames")
             index = slice(i, i + 1)
-        if not isinstance(index, slice):
-            raise TypeError(f"SmplSequence indices must be int or slice, not {type(index).__name__}")
+        elif isinstance(index, (np.ndarray, list)):
+            index = np.asarray(index)
+            if index.dtype == bool and index.shape != (len(self),):
+                raise IndexError(f"boolean mask of shape {index.shape} for a sequence of {len(self)} frames")
+            if index.dtype != bool and not np.issubdtype(index.dtype, np.integer):
+                raise TypeError(f"SmplSequence index arrays must be integer or boolean, not {index.dtype}")
+        elif not isinstance(index, slice):
+            raise TypeError(f"SmplSequence indices must be int, slice or an index array, not {type(index).__name__}")
         return SmplSequence(
             self.global_orient[index].copy(),
             self.body_pose[index].copy(),
@@ -56,6 +63,17 @@ class SmplSequence:
             self.gender,
             self.model,
         )
+
+    @classmethod
+    def concat(cls, seqs) -> SmplSequence:
+        """Frames of ``seqs`` one after the other; shape, gender and model of the last one (callers concatenate
+        frames of one person)."""
+        seqs = list(seqs)
+        if not seqs:
+            raise ValueError("SmplSequence.concat needs at least one sequence")
+        last = seqs[-1]
+        return cls(np.concatenate([s.global_orient for s in seqs]), np.concatenate([s.body_pose for s in seqs]),
+                   np.concatenate([s.transl for s in seqs]), last.betas.copy(), last.gender, last.model)
 
     def slice(self, start: int, stop: int) -> SmplSequence:
         """Frames ``start`` to ``stop`` (exclusive), like ``seq[start:stop]``."""

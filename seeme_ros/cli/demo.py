@@ -177,11 +177,7 @@ def world_joints(seqs, body_model=None) -> tuple[np.ndarray, np.ndarray]:
     for i, s in enumerate(seqs):
         groups.setdefault((tuple(np.round(s.betas, 6)), s.gender), []).append(i)
     for idx in groups.values():
-        first = seqs[idx[0]]
-        seq = SmplSequence(np.concatenate([seqs[i].global_orient for i in idx]),
-                           np.concatenate([seqs[i].body_pose for i in idx]),
-                           np.concatenate([seqs[i].transl for i in idx]), first.betas, first.gender)  # fmt: skip
-        j, r = fk.sequence_joints(seq, body_model)
+        j, r = fk.sequence_joints(SmplSequence.concat(seqs[i] for i in idx), body_model)
         joints[idx], rots[idx] = j, r
     return joints, rots
 

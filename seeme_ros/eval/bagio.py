@@ -263,10 +263,4 @@ def read_eval_bag(path, clock: str = "auto", body_model=None) -> tuple[EvalInput
 
 
 def _stack(seqs: list[SmplSequence]) -> SmplSequence | None:
-    if not seqs:
-        return None
-    last = seqs[-1]
-    return SmplSequence(
-        np.concatenate([s.global_orient for s in seqs]), np.concatenate([s.body_pose for s in seqs]),
-        np.concatenate([s.transl for s in seqs]), last.betas, last.gender,
-    )  # fmt: skip
+    return SmplSequence.concat(seqs) if seqs else None

@@ -62,10 +62,6 @@ def match_stamps(frames_ns: np.ndarray, stamps_ns: np.ndarray, tol_ns: float) ->
     return np.where(np.abs(stamps_ns[best] - frames_ns) <= tol_ns, best, -1)
 
 
-def _take(seq: SmplSequence, idx: np.ndarray) -> SmplSequence:
-    return SmplSequence(seq.global_orient[idx], seq.body_pose[idx], seq.transl[idx], seq.betas, seq.gender, seq.model)
-
-
 def from_episode(ep, name: str | None = None, interactee: str = "noisy", noise_seed: int = 0, noise_cfg=None,
                  source: str = "synthetic") -> EvalInputs:  # fmt: skip
     """An episode (``data.synthetic.Episode``, ``data.windows.EpisodeArrays``, ``data.bvh.BvhPair``): one headset frame,
@@ -97,7 +93,7 @@ def from_episode(ep, name: str | None = None, interactee: str = "noisy", noise_s
         pose_pos=np.asarray(ep.camera_pos, np.float64),
         pose_quat=unit_quats(ep.camera_quat),
         inter_stamps_ns=stamps[idx],
-        interactee=_take(inter, idx) if idx.size else None,
+        interactee=inter[idx] if idx.size else None,
         inter_in_camera=np.zeros(idx.size, bool),
         scene_points=None if ep.scene_points is None else np.asarray(ep.scene_points, np.float32),
         gt_stamps_ns=stamps.copy(),
@@ -125,13 +121,13 @@ def from_egobody(seq) -> EvalInputs:
         pose_pos=np.asarray(seq.camera_pos, np.float64),
         pose_quat=unit_quats(seq.camera_quat),
         inter_stamps_ns=stamps[iv],
-        interactee=_take(seq.interactee, iv) if iv.size else None,
+        interactee=seq.interactee[iv] if iv.size else None,
         inter_in_camera=np.zeros(iv.size, bool),
         scene_points=np.asarray(seq.scene_points, np.float32),
         gt_stamps_ns=stamps[wv],
-        gt=_take(seq.wearer, wv),
+        gt=seq.wearer[wv],
         inter_gt_stamps_ns=stamps[pv],
-        inter_gt=_take(seq.interactee, pv),
+        inter_gt=seq.interactee[pv],
         source="egobody",
         notes=[f"interactee: ground truth where visible ({iv.size} of {len(stamps)} frames)"],
     )

@@ -101,13 +101,6 @@ class SequenceStats:
     model_windows: int = 0  # windows the stream ran
 
 
-def _stack(seqs: list[SmplSequence]) -> SmplSequence:
-    return SmplSequence(
-        np.concatenate([s.global_orient for s in seqs]), np.concatenate([s.body_pose for s in seqs]),
-        np.concatenate([s.transl for s in seqs]), seqs[0].betas, seqs[0].gender,
-    )  # fmt: skip
-
-
 def fit_mean_pose(window_cfg, episodes: int = MEAN_POSE_EPISODES, stride: int = 0) -> MeanPoseBaseline:
     """Baseline (a) fit on the first ``episodes`` synthetic train episodes (clean wearer and interactee), windows of
     the checkpoint's geometry every ``stride`` frames (0: F, non-overlapping); deterministic."""
@@ -260,7 +253,7 @@ def _best_of_k(samples: list[SmplSequence], tj, tr, fps: float, body_model) -> d
     K = len(samples[0])
     best = None
     for k in range(K):
-        seq = _stack([s[k] for s in samples])
+        seq = SmplSequence.concat(s[k] for s in samples)
         j, r = sequence_joints(seq, body_model)
         m = window_metrics(j.astype(np.float64), tj, r[:, 0].astype(np.float64), tr[:, 0], fps)
         if best is None or m["mpjpe_mm"] < best["mpjpe_mm"]:
