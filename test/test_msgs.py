@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,10 +14,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import ConnectionExtRosbag2
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from seeme_msgs.msg import InteracteeBody, SmplParams, WearerEstimate
 
-MSG_DIR = Path(__file__).resolve().parent.parent / "msg_schemas" / "msg"
+from seeme_ros.data.bags import typestore
 
 
 def make_smpl(seed: int = 0) -> SmplParams:
@@ -138,18 +136,9 @@ def test_publish_and_receive_between_two_nodes():
         rclpy.try_shutdown()
 
 
-def bag_typestore():
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types = {}
-    for name in ("SmplParams", "InteracteeBody", "WearerEstimate"):
-        types.update(get_types_from_msg((MSG_DIR / f"{name}.msg").read_text(), f"seeme_msgs/msg/{name}"))
-    store.register(types)
-    return store
-
-
 @pytest.mark.parametrize("storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP])
 def test_rosbag2_round_trip_with_real_definitions(tmp_path, storage):
-    store = bag_typestore()
+    store = typestore()  # the package's typestore: seeme_msgs registered from their .msg text
     bag = tmp_path / "bag"
     msgs = {"/wearer/estimate": make_estimate(), "/interactee/body": make_interactee()}
     with Writer(bag, version=9, storage_plugin=storage) as writer:
