@@ -4,8 +4,8 @@ Settings: "full" (interactee + scene), "no_scene", "no_interactee", "uncond" (nu
 trajectory too when the model uses it). Baselines: "mean_pose" (the training set's mean pose placed at the mean
 wearer-interactee offset, facing the interactee) and the unconditional model ("uncond"). Metrics are
 `seeme_ros.metrics.window_metrics` on the mean estimate vs the wearer's ground truth, every window counted.
-`evaluate_settings(estimator, episodes, ...)` builds the windows from episodes (noisy interactee, as at test time);
-`evaluate_windowset` works on a prepared `data.windows.WindowSet`.
+`evaluate_windowset` works on a prepared `data.windows.WindowSet`; training validation uses it. The evaluator users run,
+`seeme-eval`, goes through the live node's stream instead (`seeme_ros.eval.runner`).
 """
 
 from __future__ import annotations
@@ -163,31 +163,6 @@ def evaluate_windowset(
     return out
 
 
-def evaluate_settings(
-    estimator,
-    episodes,
-    settings=("full", "no_scene", "no_interactee", "uncond"),
-    baselines=("mean_pose",),
-    train_windows=None,
-    stride: int | None = None,
-    max_windows: int | None = 300,
-    num_samples: int = 1,
-    steps: int = 20,
-    guidance: float = 1.0,
-    seed: int = 0,
-    breakdown: bool = False,
-) -> dict[str, dict[str, float]]:
-    """Windows cut from `episodes` (stride default F: non-overlapping), interactee perturbed by
-    `data.synthetic.noisy_interactee` (one realisation, seeded), then `evaluate_windowset`."""
-    from seeme_ros.data.windows import build_windows
-
-    cfg = estimator.window_cfg
-    ws = build_windows(episodes, cfg, stride or cfg.frames, noise_variants=1, seed=seed + 12345)
-    return evaluate_windowset(
-        estimator, ws, settings, baselines, train_windows, max_windows, num_samples, steps, guidance, seed, breakdown
-    )
-
-
 def format_table(results: dict[str, dict[str, float]]) -> str:
     keys = ("mpjpe_mm", "pa_mpjpe_mm", "translation_mm", "orientation_error", "accel_mm_per_frame2", "count")
     lines = ["| setting | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
@@ -195,19 +170,3 @@ def format_table(results: dict[str, dict[str, float]]) -> str:
         cells = [f"{m[k]:.3f}" if k == "orientation_error" else f"{m[k]:.1f}" for k in keys[:-1]]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {int(m['count'])} |")
     return "\n".join(lines)
-
-
-def benchmark(estimator, win: WindowInputs, num_samples: int = 1, steps: int = 20, repeats: int = 50, warmup: int = 5,
-              **kwargs) -> dict[str, float]:  # fmt: skip
-    """Wall-clock latency (ms) of `estimator.estimate` on one window: median, p95, max over `repeats` calls."""
-    import time
-
-    for i in range(warmup):
-        estimator.estimate(win, num_samples=num_samples, steps=steps, seed=i, **kwargs)
-    times = []
-    for i in range(repeats):
-        t0 = time.perf_counter()
-        estimator.estimate(win, num_samples=num_samples, steps=steps, seed=i, **kwargs)
-        times.append((time.perf_counter() - t0) * 1000.0)
-    t = np.asarray(times)
-    return {"median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)), "max_ms": float(t.max())}
