@@ -13,9 +13,9 @@ from seeme_ros.body import fk
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.skeleton import JOINT_NAMES
 from seeme_ros.data import bags
+from seeme_ros.live.ledger import FrameEstimate
 from seeme_ros.ros import conversions as cv
 from seeme_ros.ros import qos
-from seeme_ros.stream import FrameEstimate
 
 
 def smpl_msg(rng, model="smpl", n_pose=69, gender="female", n_betas=10) -> SmplParams:

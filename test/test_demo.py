@@ -15,7 +15,6 @@ from sensor_msgs.msg import Image
 from test_node import ckpt  # noqa: F401 - fixture
 
 from seeme_ros.body import frames
-from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.rotations import np_aa_to_mat, np_quat_xyzw_to_mat
 from seeme_ros.cli import demo
 from seeme_ros.data.bags import BagReader, BagWriter
@@ -172,36 +171,6 @@ def test_render_image_sees_what_is_in_front():
     assert dn.render_image(-front, cam_pos, cam_quat).sum() == 0  # behind the camera
     near, far = dn.render_image(np.array([[1.0, 0, 1.5]]), cam_pos, cam_quat), img
     assert near.max() > far.max()  # nearer is brighter
-
-
-def test_stream_moves_camera_frame_bodies_like_sequence_to_frame():
-    """The stream's batched camera -> world map (used at every window) equals frames.sequence_to_frame per sample,
-    also for a body model whose rest pelvis is not at the origin."""
-    from seeme_ros.stream import StreamConfig, WindowJob, WindowStream
-    from seeme_ros.window import WindowConfig
-
-    class OffsetBody:
-        def pelvis_offset(self, betas):
-            return np.array([0.01, 0.9, -0.02])
-
-    rng = np.random.default_rng(0)
-    n = 6
-    times = np.arange(n, dtype=np.int64) * 33_333_333
-    seq = SmplSequence(rng.normal(0, 0.5, (n, 3)), np.zeros((n, 23, 3)), rng.normal(0, 1, (n, 3)))
-    pos = rng.normal(0, 1, (n, 3))
-    quat = rng.normal(0, 1, (n, 4))
-    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-    in_cam = np.array([True, False, True, True, False, True])
-    ws = WindowStream(StreamConfig(), WindowConfig(frames=8, fps=30.0), OffsetBody())
-    job = WindowJob(0, 1, [], [], [], (times, pos, quat), {}, None)
-    out = ws._camera_to_world(job, times, seq, in_cam)
-    for i in range(n):
-        if in_cam[i]:
-            ref = frames.sequence_to_frame(seq[i], np_quat_xyzw_to_mat(quat[i]), pos[i], OffsetBody())
-        else:
-            ref = seq[i]
-        np.testing.assert_allclose(out.transl[i], ref.transl[0], atol=1e-5)
-        np.testing.assert_allclose(np_aa_to_mat(out.global_orient[i]), np_aa_to_mat(ref.global_orient[0]), atol=1e-5)
 
 
 def test_runs_split_at_gaps_and_masks():

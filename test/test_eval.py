@@ -15,8 +15,8 @@ from seeme_ros.data import bvh, synthetic
 from seeme_ros.data.windows import EpisodeArrays
 from seeme_ros.eval import bagio, runner
 from seeme_ros.eval import inputs as ei
+from seeme_ros.live.settings import LiveSettings as StreamConfig
 from seeme_ros.metrics import window_metrics
-from seeme_ros.stream import StreamConfig
 
 F = 16
 CMU = Path("/work/shared/data/cmu-interaction")

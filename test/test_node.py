@@ -5,13 +5,15 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
@@ -22,10 +24,11 @@ from test_stream import DT_NS, T0, UPRIGHT, tiny_checkpoint
 from visualization_msgs.msg import MarkerArray
 
 from seeme_ros.body.params import SmplSequence
+from seeme_ros.live import settings
 from seeme_ros.ros import conversions as cv
 from seeme_ros.ros import qos
 from seeme_ros.ros.diagnostics import values_of
-from seeme_ros.ros.node import PARAM_BY_NAME, PARAMS, SeemeNode
+from seeme_ros.ros.node import SeemeNode
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "seeme_node.yaml"
 
@@ -142,7 +145,7 @@ class Harness:
 
 @pytest.fixture()
 def harness(ros, ckpt):
-    assert PARAM_BY_NAME["between_frames"].default == "window"
+    assert settings.default("between_frames") == "window"
     h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=2, between_frames="latest")))
     yield h
     h.close()
@@ -209,8 +212,8 @@ def test_without_images_steps_on_interactee_stamps(ros, ckpt):
 
 def test_parameters_are_described_and_validated(harness):
     node = harness.node
-    for p in PARAMS:
-        assert node.describe_parameter(p.name).description, p.name
+    for name in settings.names():
+        assert node.describe_parameter(name).description, name
     bad = [
         ("stride", 0), ("device", "tpu"), ("num_samples", 0), ("num_inference_steps", 5000), ("guidance_scale", -1.0),
         ("interactee_timeout", 0.0), ("world_frame", ""), ("world_frame", "/world"), ("use_scene", "yes"),
@@ -227,11 +230,37 @@ def test_parameters_are_described_and_validated(harness):
     assert res.successful and node.core.stream.cfg.use_scene is False
 
 
-def test_yaml_defaults_match_the_declared_parameters():
-    doc = yaml.safe_load(CONFIG.read_text())
-    for section in ("seeme_node", "seeme_lifecycle_node"):
-        values = doc[section]["ros__parameters"]
-        assert values == {p.name: p.default for p in PARAMS}, section
+def test_integer_for_a_float_parameter_is_accepted(ros, ckpt):
+    node = SeemeNode(parameter_overrides=node_params(ckpt, interactee_timeout=1, guidance_scale=2))
+    try:
+        assert node.core.configured and node.core.stream.cfg.interactee_timeout == 1.0
+        assert isinstance(node.core.stream.cfg.guidance_scale, float)
+        res = node.set_parameters([Parameter("guidance_scale", value=3)])[0]
+        assert res.successful and node.core.stream.cfg.guidance_scale == 3.0
+    finally:
+        node.shutdown()
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("text, expect", [
+    ("stride: two", "stride must be an integer"),
+    ("num_samples: 1.5", "num_samples must be an integer"),
+    ("use_scene: maybe", "use_scene must be a boolean"),  # (rcl's YAML parser reads yes/no as booleans)
+    ("device: [cpu, cuda]", "device must be a string"),
+    ("stride: 0", "stride must be in [1, 1000]"),
+    (None, "cannot read the parameters"),
+])  # fmt: skip
+def test_bad_params_file_is_one_line_and_exit_2(tmp_path, text, expect):
+    path = tmp_path / "params.yaml"
+    if text is None:
+        path.write_text("/**:\n  ros__parameters: {stride: [\n")  # not YAML
+    else:
+        path.write_text("/**:\n  ros__parameters:\n    " + text + "\n")
+    proc = subprocess.run([sys.executable, "-m", "seeme_ros.ros.node", "--ros-args", "--params-file", str(path)],
+                          capture_output=True, text=True, timeout=60, env=dict(os.environ))  # fmt: skip
+    err = proc.stderr.strip()
+    assert proc.returncode == 2, (proc.returncode, err)
+    assert "Traceback" not in err and expect in err and str(path) in err, err
 
 
 def test_bad_checkpoint_keeps_node_up(ros, tmp_path):

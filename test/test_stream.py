@@ -1,4 +1,4 @@
-"""The ROS-free sliding window (seeme_ros.stream) with a real, small, untrained Estimator.
+"""The ROS-free sliding window (seeme_ros.live) with a real, small, untrained Estimator.
 
 ``tiny_checkpoint`` is also used by the node tests (they import it from here).
 """
@@ -16,16 +16,15 @@ import torch
 from seeme_ros.body import fk
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.rotations import np_aa_to_mat, np_mat_to_aa
+from seeme_ros.live import inputs, selection
+from seeme_ros.live.inputs import coverage as _coverage
+from seeme_ros.live.inputs import resample_body as _resample_body
+from seeme_ros.live.ledger import EXTRAPOLATE_EXTRA
+from seeme_ros.live.selection import engagement_cost
+from seeme_ros.live.settings import LiveSettings as StreamConfig
+from seeme_ros.live.stream import WindowStream
+from seeme_ros.live.worker import StreamWorker
 from seeme_ros.metrics import accel_error
-from seeme_ros.stream import (
-    EXTRAPOLATE_EXTRA,
-    StreamConfig,
-    StreamWorker,
-    WindowStream,
-    _coverage,
-    _resample_body,
-    engagement_cost,
-)
 
 FPS = 30.0
 DT_NS = int(1e9 / FPS)
@@ -274,14 +273,38 @@ def test_camera_frame_interactee_is_moved_to_world(estimator):
     for i in range(16):
         t = T0 + i * DT_NS
         s.push_pose(t, [2.0, 3.0, 1.6], yaw90)
-        s.push_interactee(t, "a", SmplSequence([[0, 0, 0]], np.zeros((1, 23, 3)), [[1.5, 0.0, -0.6]]), True)
+        s.push_interactee(t, "a", SmplSequence([[0, 0, 0]], np.zeros((1, 23, 3)), [[1.5, 0.0, -0.6]]), "camera")
         job = s.push_frame(t)
-    cam_pos, cam_quat, mode = s._camera(job)
-    bid, seq, valid = s._interactee(job, cam_pos, cam_quat)
+    cam_pos, cam_quat, mode = inputs.camera_at_frames(job.poses, job.stamps_ns, s.cfg.pose_timeout)
+    chosen = selection.choose(s._candidates(job, cam_pos, cam_quat), "")
+    bid, seq, valid = chosen.body_id, chosen.seq, chosen.valid
     assert mode == "tracked" and bid == "a" and valid.all()
     np.testing.assert_allclose(seq.transl[-1], [2.0, 4.5, 1.0], atol=1e-5)
     np.testing.assert_allclose(np_aa_to_mat(seq.global_orient[-1].astype(np.float64)),
                                np_aa_to_mat(np.array([0, 0, np.pi / 2])), atol=1e-5)  # fmt: skip
+
+
+def test_optical_frame_interactee_equals_camera_frame(estimator):
+    """A body reported in the optical frame lands where the same body reported in the body frame does: one composed
+    optical -> body -> world map."""
+    from seeme_ros.body.frames import R_BODY_FROM_OPTICAL, sequence_to_frame
+
+    body = SmplSequence([[0.3, -0.2, 0.1]], 0.05 * np.ones((1, 23, 3)), [[1.5, 0.2, -0.6]])
+    optical = sequence_to_frame(body, R_BODY_FROM_OPTICAL.T, np.zeros(3))  # the same body, optical coordinates
+    yaw = [0, 0, np.sin(0.3), np.cos(0.3)]
+    out = {}
+    for frame, seq in (("camera", body), ("optical", optical)):
+        s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+        for i in range(16):
+            t = T0 + i * DT_NS
+            s.push_pose(t, [1.0 + 0.01 * i, 2.0, 1.6], yaw)
+            s.push_interactee(t, "a", seq, frame)
+            job = s.push_frame(t)
+        cam_pos, cam_quat, _ = inputs.camera_at_frames(job.poses, job.stamps_ns, s.cfg.pose_timeout)
+        out[frame] = selection.choose(s._candidates(job, cam_pos, cam_quat), "").seq
+    np.testing.assert_allclose(out["optical"].transl, out["camera"].transl, atol=1e-5)
+    np.testing.assert_allclose(np_aa_to_mat(out["optical"].global_orient.astype(np.float64)),
+                               np_aa_to_mat(out["camera"].global_orient.astype(np.float64)), atol=1e-5)  # fmt: skip
 
 
 def test_no_pose_is_static_camera(estimator):
@@ -303,7 +326,7 @@ def test_time_backwards_resets(estimator):
 
 
 def test_scene_is_downsampled_cropped_and_used(estimator):
-    cfg = StreamConfig(stride=4, num_inference_steps=2, scene_max_points=5000)
+    cfg = StreamConfig(stride=4, num_inference_steps=2, scene_downsample_points=5000)
     s = WindowStream(cfg, estimator.window_cfg)
     rng = np.random.default_rng(0)
     s.set_scene(np.concatenate([rng.uniform([-3, -3, 0], [3, 3, 2.5], (60_000, 3)), [[500.0, 500.0, 0.0]]]))
@@ -366,3 +389,30 @@ def test_warm_start_and_blending_lower_jitter(estimator, capsys):
         print(f"\nacceleration error (x1000 per frame^2) over 76 frames, stride 4: independent {independent:.2f}, "
               f"warm start {warm:.2f}, warm start + blending {warm_blend:.2f}")  # fmt: skip
     assert warm_blend < independent
+
+
+def test_track_to_world_equals_sequence_to_frame_per_sample():
+    """The batched map of interactee samples into the world (camera and optical samples, world samples untouched)
+    equals frames.sequence_to_frame per sample, also for a body model whose rest pelvis is not at the origin."""
+    from seeme_ros.body import frames
+    from seeme_ros.body.rotations import np_quat_xyzw_to_mat
+
+    class OffsetBody:
+        def pelvis_offset(self, betas):
+            return np.array([0.01, 0.9, -0.02])
+
+    rng = np.random.default_rng(0)
+    n = 6
+    times = np.arange(n, dtype=np.int64) * 33_333_333
+    seq = SmplSequence(rng.normal(0, 0.5, (n, 3)), np.zeros((n, 23, 3)), rng.normal(0, 1, (n, 3)))
+    pos = rng.normal(0, 1, (n, 3))
+    quat = rng.normal(0, 1, (n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    names = ["camera", "world", "optical", "camera", "world", "optical"]
+    code = np.array([inputs.INPUT_FRAMES.index(f) for f in names])
+    out = inputs.track_to_world(inputs.BodyTrack(times, seq, code), inputs.Poses(times, pos, quat), OffsetBody())
+    for i, name in enumerate(names):
+        R = np_quat_xyzw_to_mat(quat[i]) @ (frames.R_BODY_FROM_OPTICAL if name == "optical" else np.eye(3))
+        ref = seq[i] if name == "world" else frames.sequence_to_frame(seq[i], R, pos[i], OffsetBody())
+        np.testing.assert_allclose(out.transl[i], ref.transl[0], atol=1e-5)
+        np.testing.assert_allclose(np_aa_to_mat(out.global_orient[i]), np_aa_to_mat(ref.global_orient[0]), atol=1e-5)

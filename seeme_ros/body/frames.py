@@ -91,3 +91,15 @@ def headset_pose_from_head(head_pos, head_rot, eye_offset=DEFAULT_EYE_OFFSET) ->
 def head_forward(global_rots):
     """Unit forward vector (..., 3) of the head (joint 15's local +z) from global rotations (..., 24, 3, 3)."""
     return global_rots[..., HEAD, :, 2]
+
+
+def sequence_to_frames(seq: SmplSequence, R, t, body_model=None) -> SmplSequence:
+    """``sequence_to_frame`` with one rigid map per frame: R (T, 3, 3), t (T, 3) (e.g. a moving camera -> world)."""
+    R = np.asarray(R, np.float64)
+    t = np.asarray(t, np.float64)
+    if R.shape != (len(seq), 3, 3) or t.shape != (len(seq), 3):
+        raise ValueError(f"sequence_to_frames: R {R.shape} / t {t.shape} for {len(seq)} frames")
+    j0 = np.zeros(3) if body_model is None else np.asarray(body_model.pelvis_offset(seq.betas), np.float64)
+    orient = np_mat_to_aa(R @ np_aa_to_mat(seq.global_orient.astype(np.float64)))
+    transl = np.einsum("tij,tj->ti", R, j0 + seq.transl.astype(np.float64)) + t - j0
+    return SmplSequence(orient, seq.body_pose.copy(), transl, seq.betas.copy(), seq.gender, seq.model)

@@ -55,24 +55,19 @@ def parse_param(text: str) -> tuple[str, object]:
 
 
 def node_parameters(checkpoint: str | None = None, overrides: dict | None = None) -> dict:
-    """seeme_node's parameters: config/seeme_node.yaml, then ``checkpoint``, then ``overrides`` (validated)."""
-    from seeme_ros.config import load_yaml
-    from seeme_ros.ros.node import PARAM_BY_NAME, validate_value
+    """seeme_node's parameters: the settings defaults (config/seeme_node.yaml), then ``checkpoint``, then
+    ``overrides`` (validated by the settings schema)."""
+    import dataclasses
 
-    params = dict(load_yaml("seeme_node")["seeme_node"]["ros__parameters"])
+    from seeme_ros.live import settings
+
+    values = dict(overrides or {})
     if checkpoint:
-        params["checkpoint"] = str(checkpoint)
-    for name, value in (overrides or {}).items():
-        spec = PARAM_BY_NAME.get(name)
-        if spec is None:
-            raise DemoError(f"unknown seeme_node parameter {name!r} (known: {', '.join(PARAM_BY_NAME)})")
-        if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        reason = validate_value(spec, value)
-        if reason:
-            raise DemoError(f"invalid parameter: {reason}")
-        params[name] = value
-    return params
+        values.setdefault("checkpoint", str(checkpoint))
+    try:
+        return dataclasses.asdict(settings.overrides(settings.defaults(), values))
+    except ValueError as exc:
+        raise DemoError(f"invalid parameter: {exc}") from None
 
 
 @dataclass

@@ -31,10 +31,11 @@ import numpy as np
 from seeme_ros.body.fk import sequence_joints
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.eval.inputs import BODY_ID, EvalInputs, match_stamps
+from seeme_ros.live.settings import LiveSettings as StreamConfig
+from seeme_ros.live.stream import WindowStream
 from seeme_ros.metrics import DISTANCE_BINS, METRIC_KEYS, MetricAccumulator, distance_bin, mutual_gaze, window_metrics
 from seeme_ros.model.estimator import Estimate, SmplSamples
 from seeme_ros.model.evaluate import MeanPoseBaseline
-from seeme_ros.stream import StreamConfig, WindowStream
 
 SETTINGS = ("full", "no_scene", "no_interactee", "uncond", "future", "mean_pose")
 # setting -> (use_interactee, use_scene); mean_pose uses the interactee only to place and turn the mean pose
@@ -171,7 +172,7 @@ def replay(estimator, inputs: EvalInputs, cfg: StreamConfig, interactee_lookahea
                 stream.push_pose(int(inputs.pose_stamps_ns[i]), inputs.pose_pos[i], inputs.pose_quat[i])
             elif k == 1:
                 stream.push_interactee(int(inputs.inter_stamps_ns[i]), BODY_ID, inputs.interactee[i],
-                                       in_camera_frame=bool(inputs.inter_in_camera[i]))  # fmt: skip
+                                       "camera" if inputs.inter_in_camera[i] else "world")  # fmt: skip
             else:
                 job = stream.push_frame(int(inputs.frame_stamps_ns[i]), arrival=0.0)
                 if job is not None:
@@ -193,7 +194,7 @@ def score_sequence(estimator, inputs: EvalInputs, setting: str, opts: EvalOption
         stride=opts.stride or F, num_samples=K, num_inference_steps=opts.steps, guidance_scale=opts.guidance,
         seed=opts.seed, use_scene=use_scene, use_interactee=use_inter, publish_samples=K > 1,
         warm_strength=0.0 if setting == "mean_pose" else opts.warm_strength, blend_frames=opts.blend_frames,
-    ).validate()  # fmt: skip
+    )  # fmt: skip
     period = 1e9 / inputs.fps
     lookahead = int(round(estimator.window_cfg.interactee_offset * period)) if setting == "future" else 0
     est, n_windows = replay(estimator, inputs, cfg, lookahead)

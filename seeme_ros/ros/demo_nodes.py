@@ -296,7 +296,7 @@ def topic_specs() -> list[TopicSpec]:
         TopicSpec("/wearer/markers", "visualization_msgs/msg/MarkerArray", qos.MARKERS),
         TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", qos.DIAGNOSTICS),
     ]
-    from seeme_ros.ros.node import TFMessage
+    from seeme_ros.ros.publishing import TFMessage
 
     if TFMessage is not None:  # a full ROS install
         specs.append(TopicSpec("/tf", "tf2_msgs/msg/TFMessage", qos.ESTIMATE))

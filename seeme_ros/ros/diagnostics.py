@@ -76,3 +76,68 @@ class DiagnosticsReport:
 
 def values_of(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
+
+
+def node_report(core) -> DiagnosticArray:
+    """The node's 1 Hz status (``seeme_ros.ros.node.SeemeCore``): input rates and ages, window fill and counters,
+    inference and latency percentiles, device and checkpoint, the conditions in use, rejected inputs, errors."""
+    from seeme_ros.live.worker import percentile
+
+    now = time.monotonic()
+    node = core.node
+    rep = DiagnosticsReport(f"{node.get_name()}: wearer estimator", node.get_fully_qualified_name())
+    if not core.configured:
+        rep.error(f"not configured: {core.config_error or 'waiting for configure'}")
+    elif not core.active:
+        rep.warn("inactive")
+    for k, meter in core.rates.items():
+        rep.add(f"rate {k} (Hz)", f"{meter.rate(now):.2f}")
+        rep.add(f"age {k} (s)", f"{meter.age(now):.3f}" if meter.last is not None else "never")
+    stream = core.stream
+    if stream is not None:
+        c = stream.counters
+        rep.add("window fill", f"{stream.fill:.2f}")
+        rep.add("window frames", str(stream.F))
+        rep.add("stride", str(stream.cfg.stride))
+        rep.add("frames", str(c.frames))
+        rep.add("frames published", str(core.published))
+        rep.add("between frames", stream.cfg.between_frames)
+        rep.add("frames published from the latest window", str(core.published_latest))
+        rep.add("frames published by their own window", str(core.published_window))
+        rep.add("dropped frames", str(c.frames_dropped))
+        rep.add("dropped steps (superseded windows)", str(c.windows_superseded))
+        rep.add("window resets", str(c.resets))
+        rep.add("scene loaded", str(stream.has_scene))
+    if core.worker is not None:
+        rep.add("inference p50 (ms)", f"{percentile(core.worker.inference_ms, 50):.1f}")
+        rep.add("inference p95 (ms)", f"{percentile(core.worker.inference_ms, 95):.1f}")
+        rep.add("window p95 (ms)", f"{percentile(core.worker.total_ms, 95):.1f}")
+    rep.add("latency p50 (ms)", f"{percentile(core.latency_ms, 50):.1f}")
+    rep.add("latency p95 (ms)", f"{percentile(core.latency_ms, 95):.1f}")
+    if core.latest_publish_ms:
+        rep.add("latest-window publish p95 (ms)", f"{percentile(core.latest_publish_ms, 95):.2f}")
+    if core.estimator is not None:
+        rep.add("device", str(core.estimator.device))
+        rep.add("checkpoint", core.estimator.checkpoint_id)
+    clock = core.clock_source if core.rates["image"].last is not None or core.clock_source != "image" else "none"
+    rep.add("clock", clock)
+    if core.configured and core.active and clock == "interactee":
+        rep.warn("no headset images: stepping on interactee stamps")
+    r = core.last_result
+    if r is not None:
+        rep.add("used interactee", str(r.used_interactee))
+        rep.add("interactee id", r.interactee_id)
+        rep.add("used scene", str(r.used_scene))
+        rep.add("warm start", str(r.warm_started))
+        rep.add("headset pose", r.pose_mode)
+        if r.pose_mode == "static":
+            rep.warn("no headset pose: static camera at the world origin")
+        elif r.pose_mode == "stale":
+            rep.warn("headset pose is stale")
+    for k, v in sorted(core.rejected.items()):
+        rep.add(f"rejected {k}", str(v))
+    for k, v in sorted(core.errors.items()):
+        rep.add(f"window errors {k}", str(v))
+    if core.errors:
+        rep.warn("windows failed")
+    return rep.array(node.get_clock().now().to_msg())

@@ -8,30 +8,22 @@ as seeme_node (``seeme_ros.ros.node``).
 
 from __future__ import annotations
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from seeme_ros.ros import qos
-from seeme_ros.ros.node import SeemeCore, spin_node
+from seeme_ros.ros.node import SeemeCore, run
 
 NODE_NAME = "seeme_lifecycle_node"
 
 
 class SeemeLifecycleNode(LifecycleNode):
+    NAME = NODE_NAME
+
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.core = SeemeCore(self, lifecycle=True)
-        # /diagnostics while unconfigured (a plain publisher: the reason a configure failed must stay visible)
-        self._idle_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-        self._idle_timer = self.create_timer(1.0, self._idle_diagnostics)
-
-    def _idle_diagnostics(self) -> None:
-        if not self.core.configured:
-            self._idle_diag.publish(self.core.diagnostics())
+        self.core = SeemeCore(self, lifecycle=True)  # publishes /diagnostics in every state
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if not self.core.configure():
+        if self.core.bad_parameters or not self.core.configure():
             return TransitionCallbackReturn.FAILURE
         return super().on_configure(state)
 
@@ -57,14 +49,7 @@ class SeemeLifecycleNode(LifecycleNode):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = SeemeLifecycleNode()
-    try:
-        spin_node(node)
-    finally:
-        node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run(SeemeLifecycleNode, args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,413 @@
+"""The live sliding window, without ROS: timestamped numpy inputs in, one estimate per headset frame out.
+
+``WindowStream`` is the orchestrator: thread-safe pushes (``push_pose``, ``push_interactee``, ``set_scene``), the
+clock (``step`` per headset frame), and ``run(job, estimator)`` for the worker thread, which composes the stages:
+
+    live.inputs     pose and body timelines -> the window's camera track and world-frame interactee candidates
+    live.selection  which candidate is the engaged interactee
+    live.scene      the prepared cloud, cropped around the window's people
+    window          world -> canonical ``WindowInputs``
+    live.worker     the estimator call (and ``StreamWorker``, the thread that runs ``run``)
+    live.ledger     what is published: blending between windows, the 'latest' claims, dropped frames
+
+The ROS node (`seeme_ros.ros.node`), the demo and offline replays all drive the same objects.
+
+Timing model. Every headset frame is one step (``step``). Once ``window_frames`` frames are buffered, every ``stride``
+frames a window job is cut from the last F frames. When the window ending at frame t is estimated, every
+not-yet-published frame up to t is published from it, each with its own stamp, so each frame gets exactly one estimate
+(frames older than a window's first frame, possible only when the worker falls more than a window behind, are counted
+as dropped frames). Frames that start no window (between strides), and trigger frames whose window was superseded in the
+worker's queue (``estimate_superseded``), are published according to ``between_frames``:
+
+- ``"window"``: they wait for the next window that covers them (every estimate comes from a window that saw the frame).
+- ``"latest"``: once a window has completed, they are published at once, on the caller's thread, from the latest
+  completed window (``Ledger.claim_from_latest``). Before the first window completes they wait as in ``"window"``.
+  A trigger frame is still published by its own window, so publication can run out of stamp order; each frame is
+  still published exactly once.
+
+Inputs between frames: see ``live.inputs`` (resampling, coverage, frames of the interactee samples). With no pose at
+all the camera is static at the world origin (``pose_mode == "static"``). With no observed interactee frame, or the
+newest sample older than ``interactee_timeout`` at the window's last frame, the window runs without the interactee.
+
+Continuity between windows. (1) Warm start (``warm_strength`` > 0): the previous window's estimate, moved into the new
+canonical frame and extended by holding its last pose, is encoded (``Estimator.encode_motion``) and passed as
+``warm_start``. (2) Boundary blending (``live.ledger.blend``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from seeme_ros.body import fk, frames
+from seeme_ros.body.params import SmplSequence
+from seeme_ros.live import inputs, scene, selection, worker
+from seeme_ros.live.inputs import NS, BodyTimelines, BodyTrack, Poses, PoseTimeline
+from seeme_ros.live.ledger import FrameEstimate, Ledger, blend, hold_extend
+from seeme_ros.live.settings import LiveSettings
+from seeme_ros.model.estimator import SmplSamples
+from seeme_ros.window import WindowConfig, WindowInputs, make_window, window_to_world
+
+
+@dataclass
+class FrameStep:
+    """What one headset frame gives the caller: a window to run and / or this frame's estimate right away."""
+
+    job: WindowJob | None = None  # a window is due (submit it to the worker)
+    estimate: FrameEstimate | None = None  # between_frames="latest": this frame from the latest window
+
+
+@dataclass
+class WindowJob:
+    """A snapshot of everything one window needs, cut on the caller's thread, run on the worker's."""
+
+    epoch: int
+    window_index: int
+    indices: list[int]
+    stamps_ns: list[int]
+    arrivals: list[float]
+    poses: Poses | None
+    bodies: dict[str, BodyTrack]
+    scene: scene.Scene | None
+
+
+@dataclass
+class WindowResult:
+    frames: list[FrameEstimate]
+    window_index: int
+    inference_ms: float  # the estimator call only
+    total_ms: float  # the whole run (inputs, estimate, blending, FK)
+    used_interactee: bool
+    used_scene: bool
+    interactee_id: str
+    pose_mode: str  # "tracked" | "stale" | "static"
+    warm_started: bool
+    dropped_frames: int  # frames skipped because they fell out of the window before any estimate
+    stale: bool = False  # the stream was reset while this window ran; nothing to publish
+
+
+@dataclass
+class StreamCounters:
+    frames: int = 0
+    windows_started: int = 0
+    windows_done: int = 0
+    windows_superseded: int = 0
+    frames_published: int = 0
+    frames_from_window: int = 0  # published by a window that contains the frame
+    frames_from_latest: int = 0  # published at arrival from the latest window (between_frames="latest")
+    frames_dropped: int = 0
+    resets: int = 0
+    duplicate_frames: int = 0
+    interactee_samples: int = 0
+    pose_samples: int = 0
+    scenes: int = 0
+
+
+class WindowStream:
+    """Sliding window over a headset stream. Push methods are cheap and thread-safe; ``run`` does the work."""
+
+    def __init__(self, cfg: LiveSettings, window_cfg: WindowConfig, body_model=None):
+        if cfg.window_frames and cfg.window_frames != window_cfg.frames:
+            raise ValueError(
+                f"window_frames={cfg.window_frames} but the checkpoint's model was built for {window_cfg.frames} "
+                "frames (use 0 for the checkpoint's)"
+            )
+        if cfg.stride > window_cfg.frames:
+            raise ValueError(f"stride ({cfg.stride}) must not exceed the window ({window_cfg.frames} frames)")
+        overrides = {}
+        if cfg.scene_points:
+            overrides["scene_points"] = cfg.scene_points
+        if cfg.scene_crop_radius:
+            overrides["scene_crop_radius"] = cfg.scene_crop_radius
+        self.cfg = cfg
+        self.window_cfg = replace(window_cfg, **overrides)
+        self.F = self.window_cfg.frames
+        self.body_model = body_model
+        self.counters = StreamCounters()
+        self.last_reset_reason = ""
+        self._lock = threading.Lock()
+        self._scene: scene.Scene | None = None
+        self._scene_version = 0
+        self.epoch = -1
+        self._reset_state()
+
+    # --- state ----------------------------------------------------------------------------------------------------
+
+    def _reset_state(self) -> None:
+        self.epoch += 1
+        self._frames: deque[tuple[int, int, float]] = deque(maxlen=self.F)  # (index, stamp_ns, arrival)
+        self._next_index = 0
+        self._last_job_index = -1
+        self._window_index = 0
+        self._poses = PoseTimeline()
+        self._bodies = BodyTimelines()
+        self._ledger = Ledger()
+        self._interactee_id = ""
+
+    def reset(self) -> None:
+        """Forget the stream (time went backwards, e.g. a looping bag). The scene cloud is kept."""
+        with self._lock:
+            self._reset_state()
+            self.counters.resets += 1
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        with self._lock:
+            return self._frames[-1][1] if self._frames else None
+
+    @property
+    def fill(self) -> float:
+        with self._lock:
+            return len(self._frames) / self.F
+
+    # --- inputs ---------------------------------------------------------------------------------------------------
+
+    def push_frame(self, stamp_ns: int, arrival: float | None = None) -> WindowJob | None:
+        """``step`` for callers that publish only window results (between_frames="window", e.g. an offline replay
+        running every window itself): the window job due at this frame, if any."""
+        if self.cfg.between_frames != "window":
+            raise RuntimeError("between_frames='latest' publishes frames from step(); call step(), not push_frame()")
+        return self.step(stamp_ns, arrival).job
+
+    def step(self, stamp_ns: int, arrival: float | None = None) -> FrameStep:
+        """A headset frame (the clock): the window job due at this frame, if any, and with between_frames="latest"
+        this frame's estimate from the latest completed window when the frame starts no window (publish it now).
+        Time going backwards resets the stream first (the frame then starts a new one); a repeated stamp is
+        ignored."""
+        arrival = time.monotonic() if arrival is None else arrival
+        stamp_ns = int(stamp_ns)
+        with self._lock:
+            if self._frames and stamp_ns == self._frames[-1][1]:
+                self.counters.duplicate_frames += 1
+                return FrameStep()
+            if self._frames and stamp_ns < self._frames[-1][1]:
+                self._reset_state()
+                self.counters.resets += 1
+                self.last_reset_reason = "time went backwards"
+            idx = self._next_index
+            self._next_index += 1
+            self._frames.append((idx, stamp_ns, arrival))
+            self.counters.frames += 1
+            self._prune(stamp_ns)
+            job = None
+            if len(self._frames) == self.F and (
+                self._last_job_index < 0 or idx - self._last_job_index >= self.cfg.stride
+            ):
+                job = self._make_job()
+            estimate = None
+            if job is None and self.cfg.between_frames == "latest":
+                estimate = self._claim(idx, stamp_ns, arrival)
+        return FrameStep(job, estimate)
+
+    def estimate_superseded(self, job: WindowJob) -> FrameEstimate | None:
+        """A job that will not run (replaced by a newer one in the worker's queue): with between_frames="latest",
+        its trigger frame from the latest window, to publish now. None when the frame waits for the newer window
+        ("window" mode, no window completed yet, an old epoch, or already published)."""
+        with self._lock:
+            if self.cfg.between_frames != "latest" or job.epoch != self.epoch:
+                return None
+            return self._claim(job.indices[-1], job.stamps_ns[-1], job.arrivals[-1])
+
+    def _claim(self, idx: int, stamp_ns: int, arrival: float) -> FrameEstimate | None:
+        est = self._ledger.claim_from_latest(idx, stamp_ns, arrival, self.cfg.stride)
+        if est is not None:
+            self.counters.frames_published += 1
+            self.counters.frames_from_latest += 1
+        return est
+
+    def push_pose(self, stamp_ns: int, position, quat_xyzw) -> bool:
+        """Headset pose in the world frame. Out-of-order samples are inserted in place; duplicates ignored."""
+        with self._lock:
+            added = self._poses.push(stamp_ns, position, quat_xyzw)
+            self.counters.pose_samples += int(added)
+            return added
+
+    def push_interactee(self, stamp_ns: int, body_id: str, seq: SmplSequence, frame: str = "world") -> bool:
+        """One interactee sample (1-frame SMPL) in ``frame``: "world", "camera" (the headset body frame) or "optical"
+        (its optical frame); camera-frame samples are moved into the world with the headset pose at their stamp
+        when the window is built (``live.inputs.track_to_world``)."""
+        with self._lock:
+            self._bodies.push(stamp_ns, body_id, seq, frame)
+            self.counters.interactee_samples += 1
+            return True
+
+    def set_scene(self, points_world: np.ndarray) -> None:
+        """A new scene cloud (world frame); prepared lazily on the worker, once."""
+        pts = np.asarray(points_world, np.float32).reshape(-1, 3)
+        with self._lock:
+            self._scene_version += 1
+            self._scene = scene.Scene(self._scene_version, pts)
+            self.counters.scenes += 1
+
+    def clear_scene(self) -> None:
+        with self._lock:
+            self._scene = None
+
+    @property
+    def has_scene(self) -> bool:
+        return self._scene is not None
+
+    def _prune(self, now_ns: int) -> None:
+        horizon = now_ns - int(self.cfg.history * NS)
+        if self._frames:
+            horizon = min(horizon, self._frames[0][1] - int(self.cfg.interactee_timeout * NS) - NS)
+        self._poses.prune(horizon)
+        self._bodies.prune(horizon)
+
+    def _make_job(self) -> WindowJob:
+        frames_ = list(self._frames)
+        self._last_job_index = frames_[-1][0]
+        self._window_index += 1
+        self.counters.windows_started += 1
+        return WindowJob(
+            epoch=self.epoch,
+            window_index=self._window_index,
+            indices=[f[0] for f in frames_],
+            stamps_ns=[f[1] for f in frames_],
+            arrivals=[f[2] for f in frames_],
+            poses=self._poses.snapshot(),
+            bodies=self._bodies.snapshot() if self.cfg.use_interactee else {},
+            scene=self._scene if self.cfg.use_scene else None,
+        )
+
+    # --- the work (worker thread) ---------------------------------------------------------------------------------
+
+    def _candidates(self, job: WindowJob, cam_pos, cam_quat) -> list[selection.Candidate]:
+        """Bodies with observed frames in the window, in the world frame at the frame stamps."""
+        t0 = job.stamps_ns[0]
+        tf = (np.asarray(job.stamps_ns, np.int64) - t0).astype(np.float64) / NS
+        if self.window_cfg.interactee_offset:  # condition on later frames: extrapolate stamps at the median rate
+            dt = float(np.median(np.diff(tf))) if tf.size > 1 else 1.0 / self.window_cfg.fps
+            tf = tf + self.window_cfg.interactee_offset * dt
+        tol = self.cfg.interactee_timeout
+        out = []
+        for bid, track in job.bodies.items():
+            track = track.from_stamp(t0 + int(tf[0] * NS))
+            ts = (track.times - t0).astype(np.float64) / NS
+            if tf[-1] - ts[-1] > tol:  # stale
+                continue
+            valid = inputs.coverage(ts, tf, tol)
+            if not valid.any():
+                continue
+            world = inputs.track_to_world(track, job.poses, self.body_model)
+            res = inputs.resample_body(ts, world, tf)
+            last = int(np.flatnonzero(valid)[-1])
+            out.append(selection.Candidate(bid, selection.engagement_cost(cam_pos[last], cam_quat[last], res[last]),
+                                           res, valid))  # fmt: skip
+        return out
+
+    def _warm_start(self, estimator, job: WindowJob, win: WindowInputs, previous):
+        if self.cfg.warm_strength <= 0 or previous is None:
+            return None
+        prev_idx, prev_world = previous
+        pos = {i: k for k, i in enumerate(prev_idx)}
+        src = [pos.get(i) for i in job.indices]
+        if sum(s is not None for s in src) < self.F // 2 or src[0] is None:
+            return None
+        warm_world = hold_extend(prev_world, src)
+        Rt = win.R.T
+        warm_can = frames.sequence_to_frame(warm_world, Rt, -Rt @ win.origin, self.body_model)
+        return estimator.encode_motion(warm_can)
+
+    def run(self, job: WindowJob, estimator) -> WindowResult:
+        """Estimate one window and return the frames it publishes (worker thread; one job at a time)."""
+        t_start = time.perf_counter()
+        cam_pos, cam_quat, pose_mode = inputs.camera_at_frames(job.poses, job.stamps_ns, self.cfg.pose_timeout)
+        chosen = selection.choose(self._candidates(job, cam_pos, cam_quat), self._interactee_id)
+        inter_world = chosen.seq if chosen is not None else None
+        anchors = cam_pos if inter_world is None else np.concatenate([cam_pos, inter_world.transl], 0)
+        points = None
+        if job.scene is not None:
+            points = scene.crop(job.scene.prepared_cloud(self.cfg.scene_downsample_points), anchors,
+                                self.window_cfg.scene_crop_radius)  # fmt: skip
+        rng = np.random.default_rng(self.cfg.seed + job.window_index)
+        win = make_window(cam_pos, cam_quat, inter_world, points, self.window_cfg, rng,
+                          chosen.valid if chosen is not None else None, self.body_model)  # fmt: skip
+        with self._lock:
+            previous = self._ledger.previous if job.epoch == self.epoch else None
+        warm = self._warm_start(estimator, job, win, previous)
+        t_inf = time.perf_counter()
+        est = worker.estimate(estimator, win, self.cfg, warm)
+        inference_ms = (time.perf_counter() - t_inf) * 1e3
+        world = window_to_world(est.mean, win, self.body_model)
+        raw = world
+        used_inter = bool(est.used_interactee)
+        bid = chosen.body_id if used_inter else ""
+        if used_inter:
+            self._interactee_id = bid
+        F = len(job.indices)
+        with self._lock:
+            if job.epoch != self.epoch:
+                return WindowResult([], job.window_index, inference_ms, 0.0, False, False, "", pose_mode, False, 0,
+                                    stale=True)  # fmt: skip
+            todo, ref_idx, published_ref = self._ledger.plan(job.indices)
+        first = job.indices[0]
+        if published_ref is not None and self.cfg.blend_frames > 0:
+            world = blend(world, ref_idx - first, published_ref, self.cfg.blend_frames)
+        # FK from the first new frame to the window's end (the last frame also feeds between_frames="latest")
+        k0 = todo[0] if todo else F - 1
+        joints, rots = fk.sequence_joints(world[k0:], self.body_model)
+        std = est.joint_std if np.size(est.joint_std) else None
+        samples_world = None
+        if self.cfg.publish_samples and est.joints.shape[0] > 1:
+            samples_world = self._samples_world(est, win)
+
+        def frame(k: int) -> FrameEstimate:
+            return FrameEstimate(
+                index=job.indices[k], stamp_ns=job.stamps_ns[k], arrival=job.arrivals[k], smpl=world[k],
+                joints=joints[k - k0], joint_rots=rots[k - k0],
+                joint_std=np.asarray(std[k], np.float32) if std is not None else np.zeros(0, np.float32),
+                samples=None if samples_world is None else SmplSequence(
+                    samples_world.global_orient[:, k], samples_world.body_pose[:, k], samples_world.transl[:, k],
+                    world.betas, world.gender),  # the K hypotheses of frame k
+                interactee_id=bid, used_interactee=used_inter, used_scene=bool(est.used_scene),
+                window_index=job.window_index,
+            )  # fmt: skip
+
+        out = [frame(k) for k in todo]
+        last = out[-1] if todo and todo[-1] == F - 1 else frame(F - 1)
+        vel = raw.transl[-1] - raw.transl[-2] if F > 1 else np.zeros(3, np.float32)
+        dropped = 0
+        with self._lock:
+            self.counters.windows_done += 1
+            if job.epoch == self.epoch:
+                out, dropped = self._ledger.commit(job.indices, out, world, last, vel)
+                self.counters.frames_published += len(out)
+                self.counters.frames_from_window += len(out)
+                self.counters.frames_dropped += dropped
+            else:
+                out = []
+        total_ms = (time.perf_counter() - t_start) * 1e3
+        return WindowResult(out, job.window_index, inference_ms, total_ms, used_inter, bool(est.used_scene), bid,
+                            pose_mode, warm is not None, dropped)  # fmt: skip
+
+    def _samples_world(self, est, win: WindowInputs) -> SmplSamples:
+        """All K samples in the world frame, stacked (one batched rigid map over K * F frames)."""
+        s = est.samples
+        K, F = s.global_orient.shape[:2]
+        flat = SmplSequence(s.global_orient.reshape(K * F, 3), s.body_pose.reshape(K * F, 23, 3),
+                            s.transl.reshape(K * F, 3), est.mean.betas, est.mean.gender)  # fmt: skip
+        w = frames.sequence_to_frame(flat, win.R, win.origin, self.body_model)
+        return SmplSamples(w.global_orient.reshape(K, F, 3), w.body_pose.reshape(K, F, 23, 3),
+                           w.transl.reshape(K, F, 3), est.mean.betas)  # fmt: skip
+
+    def warmup(self, estimator) -> float:
+        """Run one throw-away window (static camera, a small scene, an interactee) so that the first real window
+        does not pay for lazy imports and first-call allocations. Touches no stream state; returns its seconds."""
+        t0 = time.perf_counter()
+        quat = np.zeros((self.F, 4))
+        quat[:, 3] = 1.0
+        inter = SmplSequence(np.tile([[np.pi / 2, 0.0, 0.0]], (self.F, 1)), np.zeros((self.F, 23, 3)),
+                             np.tile([[2.0, 0.0, 1.0]], (self.F, 1)))  # fmt: skip
+        pcd = scene.prepare(np.random.default_rng(0).uniform(-2, 2, (256, 3)), self.cfg.scene_downsample_points)
+        pts = scene.crop(pcd, np.zeros((1, 3)), self.window_cfg.scene_crop_radius)
+        win = make_window(np.zeros((self.F, 3)), quat, inter, pts, self.window_cfg, None, None, self.body_model)
+        est = worker.estimate(estimator, win, self.cfg.replace(warm_strength=0.0))
+        estimator.encode_motion(est.mean)
+        fk.sequence_joints(window_to_world(est.mean, win, self.body_model), self.body_model)
+        return time.perf_counter() - t0
+
