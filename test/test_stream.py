@@ -125,46 +125,41 @@ def test_between_frames_latest_publishes_at_arrival_from_the_latest_window(estim
     vel = last.smpl.transl[0] - first[-2].smpl.transl[0]  # the first window is not blended: its own velocity
     assert np.linalg.norm(vel) > 0
     published = list(first)
-    late = []  # (step, frames since the window's last frame)
+    late = []
     for i in range(16, 24):  # the worker is busy: jobs 18 and 21 wait, so frames up to 23 come from window 15
         st = moving_feed(s, i)
         if (i - 15) % stride == 0:
-            assert st.job is not None and st.estimate is None  # a trigger frame waits for its own window
+            assert st.job is not None and st.estimate is None  # a trigger frame waits for its own window ...
             late.append(st.job)
-            continue
-        e = st.estimate
-        assert e is not None and e.index == i and e.stamp_ns == T0 + i * DT_NS and e.source == "latest"
-        k = min(i - 15, stride + EXTRAPOLATE_EXTRA)  # clamped: beyond that the translation is held
-        assert e.extrapolated_frames == k and e.window_index == last.window_index
-        np.testing.assert_array_equal(e.smpl.global_orient, last.smpl.global_orient)  # pose held
-        np.testing.assert_array_equal(e.smpl.body_pose, last.smpl.body_pose)
-        np.testing.assert_allclose(e.smpl.transl[0], last.smpl.transl[0] + k * vel, atol=1e-6)
-        np.testing.assert_allclose(e.joints, last.joints + k * vel, atol=1e-6)
-        j, _ = fk.sequence_joints(e.smpl)  # the shifted joints are the FK of the published parameters
-        np.testing.assert_allclose(j[0], e.joints, atol=1e-4)
-        assert e.used_interactee == last.used_interactee and e.interactee_id == last.interactee_id
-        published.append(e)
-    assert [e.extrapolated_frames for e in published[16:]] == [1, 2, 4, 5, 5, 5]
+        else:
+            assert st.estimate is not None and st.estimate.index == i
+        for e in st.estimates:  # ... until the next frame arrives: then it goes first, in stamp order
+            assert e.stamp_ns == T0 + e.index * DT_NS and e.source == "latest"
+            k = min(e.index - 15, stride + EXTRAPOLATE_EXTRA)  # clamped: beyond that the translation is held
+            assert e.extrapolated_frames == k and e.window_index == last.window_index
+            np.testing.assert_array_equal(e.smpl.global_orient, last.smpl.global_orient)  # pose held
+            np.testing.assert_array_equal(e.smpl.body_pose, last.smpl.body_pose)
+            np.testing.assert_allclose(e.smpl.transl[0], last.smpl.transl[0] + k * vel, atol=1e-6)
+            np.testing.assert_allclose(e.joints, last.joints + k * vel, atol=1e-6)
+            j, _ = fk.sequence_joints(e.smpl)  # the shifted joints are the FK of the published parameters
+            np.testing.assert_allclose(j[0], e.joints, atol=1e-4)
+            assert e.used_interactee == last.used_interactee and e.interactee_id == last.interactee_id
+            published.append(e)
+    assert [e.index for e in published] == list(range(24))  # in stamp order, the trigger frames 18 and 21 too
+    assert [e.extrapolated_frames for e in published[16:]] == [1, 2, 3, 4, 5, 5, 5, 5]
     w = WindowStream(StreamConfig(stride=stride, between_frames="window"), estimator.window_cfg)
-    assert all(moving_feed(w, i).estimate is None for i in range(20))  # "window": nothing at arrival
-    # job 18 is superseded by job 21 in the worker's queue: its trigger frame comes from the latest window now
-    e = s.estimate_superseded(late[0])
-    assert e.index == 18 and e.source == "latest" and e.extrapolated_frames == 3
-    assert s.estimate_superseded(late[0]) is None  # once
-    published.append(e)
-    frames = s.run(late[1], estimator).frames  # window 21 publishes its trigger frame only: the others are out
-    assert [f.index for f in frames] == [21] and frames[0].source == "window"
-    published += frames
-    assert s.estimate_superseded(late[1]) is None  # a window's own frame is never published twice
+    assert all(moving_feed(w, i).estimates == [] for i in range(20))  # "window": nothing at arrival
+    assert s.estimate_superseded(late[0]) == []  # job 18 was superseded: its frame is out already
+    assert s.run(late[1], estimator).frames == []  # window 21: every frame it covers is out; it becomes the latest
     job = moving_feed(s, 24).job
-    e = moving_feed(s, 25).estimate  # now from window 21, while window 24 runs
-    assert e.extrapolated_frames == 4 and e.window_index == published[-1].window_index
-    published.append(e)
+    st = moving_feed(s, 25)  # now from window 21, while window 24 runs: frame 24 first
+    assert [e.index for e in st.estimates] == [24, 25] and [e.extrapolated_frames for e in st.estimates] == [3, 4]
+    assert all(e.window_index == late[1].window_index for e in st.estimates)
+    published += st.estimates
     published += s.run(job, estimator).frames
-    assert published[-1].index == 24
-    assert sorted(f.index for f in published) == list(range(26))  # each frame exactly once
+    assert [f.index for f in published] == list(range(26))  # each frame exactly once, in stamp order
     assert s.counters.frames_published == 26 and s.counters.frames_dropped == 0
-    assert s.counters.frames_from_latest == 8 and s.counters.frames_from_window == 18
+    assert s.counters.frames_from_latest == 10 and s.counters.frames_from_window == 16
 
 
 def test_between_frames_step_is_cheap(estimator, capsys):
@@ -185,8 +180,9 @@ def test_between_frames_step_is_cheap(estimator, capsys):
 
 @pytest.mark.parametrize("between", ["window", "latest"])
 def test_worker_publishes_every_frame_exactly_once(estimator, between):
-    """Frames arrive faster than windows finish (windows superseded): every frame is published once, in both modes;
-    with "latest" the frames between windows, and superseded trigger frames, come at arrival."""
+    """Frames arrive faster than windows finish (windows superseded): every frame is published once and in stamp
+    order, in both modes; with "latest" the frames between windows, and superseded trigger frames, come at
+    arrival."""
     s = WindowStream(StreamConfig(stride=2, num_inference_steps=4, between_frames=between), estimator.window_cfg)
     got, lock = [], threading.Lock()
 
@@ -198,13 +194,11 @@ def test_worker_publishes_every_frame_exactly_once(estimator, between):
     w = StreamWorker(s, estimator, on_result)
     try:
         for i in range(60):
-            st = moving_feed(s, i, bodies=False)
-            with lock:
-                if st.estimate is not None:
-                    got.append(st.estimate)
+            with s.output_lock, lock:  # as the node does: step and publish under the stream's output lock
+                st = moving_feed(s, i, bodies=False)
+                got.extend(st.estimates)
                 if st.job is not None and (old := w.submit(st.job)) is not None:
-                    if (e := s.estimate_superseded(old)) is not None:
-                        got.append(e)
+                    got.extend(s.estimate_superseded(old))
             time.sleep(0.003)
         assert w.wait_idle(60)
     finally:
@@ -213,8 +207,9 @@ def test_worker_publishes_every_frame_exactly_once(estimator, between):
     c = s.counters
     # once each; a frame is lost (counted as dropped) only when a loaded machine puts the worker a window behind
     assert len(set(idx)) == len(idx) and len(idx) + c.frames_dropped == 60 and idx[-1] == 59, c
+    assert idx == sorted(idx), idx  # in stamp order in both modes
     if between == "window":
-        assert idx == sorted(idx) and c.frames_from_latest == 0, c
+        assert c.frames_from_latest == 0, c
     else:
         assert c.frames_from_latest > 0, c
     assert w.errors == 0 and c.frames_published == c.frames_from_window + c.frames_from_latest == len(idx)

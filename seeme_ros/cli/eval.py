@@ -28,6 +28,18 @@ import time
 from pathlib import Path
 
 from seeme_ros.eval.runner import MEAN_POSE_EPISODES, SETTINGS
+from seeme_ros.live import settings
+
+# seeme-eval's sampling options: the node's settings, with their defaults (a bare seeme-eval scores what the node
+# publishes); the short spellings are kept for existing scripts
+SAMPLING_OPTIONS = {
+    "num_samples": ("--num-samples",),
+    "num_inference_steps": ("--num-inference-steps", "--steps"),
+    "guidance_scale": ("--guidance-scale", "--guidance"),
+    "seed": ("--seed",),
+    "warm_strength": ("--warm-strength",),
+    "blend_frames": ("--blend-frames",),
+}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -48,19 +60,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--future-checkpoint", help="checkpoint trained with window.interactee_offset > 0 ('future')")
     p.add_argument("--settings", default=",".join(SETTINGS),
                    help=f"comma-separated subset of {','.join(SETTINGS)} (default: all)")
-    p.add_argument("--num-samples", type=int, default=1, help="diffusion samples per window (K)")
-    p.add_argument("--steps", type=int, help="DDIM steps (default: the checkpoint's)")
-    p.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale (1.0 = off)")
-    p.add_argument("--stride", type=int, default=0, help="frames between windows (default: the window length)")
-    p.add_argument("--warm-strength", type=float, default=0.0,
-                   help="stream warm start from the previous window, 0..1 (default 0, the node's: off); acts only "
-                        "with --stride below the window length")
-    p.add_argument("--blend-frames", type=int, default=4,
-                   help="stream boundary blending over N frames (0: off; default 4, the node's); acts only with "
-                        "--stride below the window length")
+    sampling = p.add_argument_group("sampling (defaults: the node's, config/seeme_node.yaml)")
+    for name, flags in SAMPLING_OPTIONS.items():
+        meta = settings.spec(name)
+        sampling.add_argument(*flags, dest=name, type=settings.field_type(name), default=settings.default(name),
+                              metavar="N", help=f"{meta['description']} (default {settings.default(name)})")
+    p.add_argument("--stride", type=int, default=0,
+                   help="frames between windows (default: the window length, non-overlapping windows, as the paper "
+                        "scores; the node's stride gives overlapping windows joined by blending)")
     p.add_argument("--mean-pose-episodes", type=int, default=MEAN_POSE_EPISODES,
                    help=f"synthetic train episodes the mean_pose baseline is fit on (default {MEAN_POSE_EPISODES})")
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1: per-window tensors are small, extra threads only contend)")
@@ -76,14 +85,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     bad = [s for s in args.settings if s not in SETTINGS]
     if bad or not args.settings:
         p.error(f"--settings: unknown {bad}; choose from {','.join(SETTINGS)}")
-    if args.num_samples < 1:
-        p.error("--num-samples must be >= 1")
+    for name, flags in SAMPLING_OPTIONS.items():
+        if reason := settings.validate_value(name, getattr(args, name)):
+            p.error(f"{flags[0]}: {reason}")
     if args.sequences is not None and args.sequences < 1:
         p.error("--sequences must be >= 1")
-    if not 0.0 <= args.warm_strength <= 1.0:
-        p.error("--warm-strength must be in 0..1")
-    if args.blend_frames < 0:
-        p.error("--blend-frames must be >= 0")
     if args.mean_pose_episodes < 1:
         p.error("--mean-pose-episodes must be >= 1")
     return args
@@ -202,9 +208,10 @@ def main(argv=None) -> int:
     except (BagInputError, BvhError, EgoBodyError, CheckpointError, FileNotFoundError, ValueError, RuntimeError) as exc:
         print(f"seeme-eval: {exc}", file=sys.stderr)
         return 2
-    opts = EvalOptions(num_samples=args.num_samples, steps=args.steps or est.cfg.diffusion.sample_steps,
-                       guidance=args.guidance, seed=args.seed, stride=args.stride, warm_strength=args.warm_strength,
-                       blend_frames=args.blend_frames)  # fmt: skip
+    opts = EvalOptions(num_samples=args.num_samples,
+                       steps=args.num_inference_steps or est.cfg.diffusion.sample_steps,
+                       guidance=args.guidance_scale, seed=args.seed, stride=args.stride,
+                       warm_strength=args.warm_strength, blend_frames=args.blend_frames)  # fmt: skip
     result = evaluate(est, seqs, args.settings, opts, future_estimator=fut, future_unavailable=reason, source=source,
                       progress=not args.no_progress, mean_pose=mean_pose)  # fmt: skip
     result.results["notes"] = notes + [n for s in seqs for n in s.notes][:20]

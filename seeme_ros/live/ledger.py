@@ -102,6 +102,21 @@ class Ledger:
     def published(self, idx: int) -> bool:
         return idx <= self.last_published or idx in self.early
 
+    def claim_through(self, frames_: list[tuple[int, int, float]], idx: int, stride: int) -> list[FrameEstimate]:
+        """Frame ``idx`` and every earlier unpublished frame after the latest window's last frame, in stamp order,
+        from the latest window (``claim_from_latest``); ``frames_`` holds (index, stamp_ns, arrival) of the buffered
+        frames. Claiming the earlier ones too keeps publication in stamp order: a frame whose window still runs (or
+        was superseded) is published now instead of after a later one."""
+        lt = self.latest
+        if lt is None:
+            return []
+        lo = max(self.last_published, lt.frame.index)
+        out = []
+        for i, stamp, arrival in frames_:
+            if lo < i <= idx and i not in self.early:
+                out.append(self.claim_from_latest(i, stamp, arrival, stride))
+        return out
+
     def claim_from_latest(self, idx: int, stamp_ns: int, arrival: float, stride: int) -> FrameEstimate | None:
         """Frame ``idx`` from the latest window's last frame: pose held, translation (and joints) moved by the last
         velocity times the frames since, at most stride + EXTRAPOLATE_EXTRA (``hold_extend``'s rule, without FK).

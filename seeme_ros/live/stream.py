@@ -39,7 +39,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -55,10 +55,19 @@ from seeme_ros.window import WindowConfig, WindowInputs, make_window, window_to_
 
 @dataclass
 class FrameStep:
-    """What one headset frame gives the caller: a window to run and / or this frame's estimate right away."""
+    """What one headset frame gives the caller: a window to run and / or estimates to publish right away."""
 
     job: WindowJob | None = None  # a window is due (submit it to the worker)
-    estimate: FrameEstimate | None = None  # between_frames="latest": this frame from the latest window
+    # between_frames="latest": this frame, and earlier frames whose windows still run, from the latest window, in
+    # stamp order (publish them now, under ``WindowStream.output_lock`` when a worker publishes concurrently)
+    estimates: list[FrameEstimate] = field(default_factory=list)
+
+    @property
+    def estimate(self) -> FrameEstimate | None:
+        """This step's own frame from the latest window, if it was published at arrival."""
+        return self.estimates[-1] if self.estimates and self.estimates[-1].index == self._index else None
+
+    _index: int = -1
 
 
 @dataclass
@@ -88,6 +97,8 @@ class WindowResult:
     warm_started: bool
     dropped_frames: int  # frames skipped because they fell out of the window before any estimate
     stale: bool = False  # the stream was reset while this window ran; nothing to publish
+    committed: bool = True  # False between ``compute`` and ``commit``: ``frames`` are candidates, not yet recorded
+    _commit: tuple | None = None  # what ``commit`` records: (epoch, indices, world, last frame, velocity)
 
 
 @dataclass
@@ -129,6 +140,9 @@ class WindowStream:
         self.body_model = body_model
         self.counters = StreamCounters()
         self.last_reset_reason = ""
+        # Held by whoever publishes (the worker from ``commit`` to the end of publishing a window's frames, the clock's
+        # caller around ``step``), so that estimates leave in stamp order. Outer to the internal ``_lock``.
+        self.output_lock = threading.Lock()
         self._lock = threading.Lock()
         self._scene: scene.Scene | None = None
         self._scene_version = 0
@@ -198,25 +212,25 @@ class WindowStream:
                 self._last_job_index < 0 or idx - self._last_job_index >= self.cfg.stride
             ):
                 job = self._make_job()
-            estimate = None
-            if job is None and self.cfg.between_frames == "latest":
-                estimate = self._claim(idx, stamp_ns, arrival)
-        return FrameStep(job, estimate)
+            estimates = []
+            if self.cfg.between_frames == "latest":
+                # a trigger frame waits for its own window; earlier frames whose windows still run do not
+                estimates = self._claim(idx - 1 if job is not None else idx)
+        return FrameStep(job, estimates, _index=idx)
 
-    def estimate_superseded(self, job: WindowJob) -> FrameEstimate | None:
+    def estimate_superseded(self, job: WindowJob) -> list[FrameEstimate]:
         """A job that will not run (replaced by a newer one in the worker's queue): with between_frames="latest",
-        its trigger frame from the latest window, to publish now. None when the frame waits for the newer window
-        ("window" mode, no window completed yet, an old epoch, or already published)."""
+        its trigger frame (and earlier unpublished frames) from the latest window, to publish now. Empty when the
+        frame waits for the newer window ("window" mode, no window completed yet, an old epoch, or published)."""
         with self._lock:
             if self.cfg.between_frames != "latest" or job.epoch != self.epoch:
-                return None
-            return self._claim(job.indices[-1], job.stamps_ns[-1], job.arrivals[-1])
+                return []
+            return self._claim(job.indices[-1])
 
-    def _claim(self, idx: int, stamp_ns: int, arrival: float) -> FrameEstimate | None:
-        est = self._ledger.claim_from_latest(idx, stamp_ns, arrival, self.cfg.stride)
-        if est is not None:
-            self.counters.frames_published += 1
-            self.counters.frames_from_latest += 1
+    def _claim(self, idx: int) -> list[FrameEstimate]:
+        est = self._ledger.claim_through(list(self._frames), idx, self.cfg.stride)
+        self.counters.frames_published += len(est)
+        self.counters.frames_from_latest += len(est)
         return est
 
     def push_pose(self, stamp_ns: int, position, quat_xyzw) -> bool:
@@ -314,7 +328,13 @@ class WindowStream:
         return estimator.encode_motion(warm_can)
 
     def run(self, job: WindowJob, estimator) -> WindowResult:
-        """Estimate one window and return the frames it publishes (worker thread; one job at a time)."""
+        """Estimate one window and return the frames it publishes (``compute`` then ``commit``; for callers that
+        publish from one thread, e.g. the offline evaluation)."""
+        return self.commit(self.compute(job, estimator))
+
+    def compute(self, job: WindowJob, estimator) -> WindowResult:
+        """Estimate one window (worker thread; one job at a time); its frames are published once ``commit`` records
+        them."""
         t_start = time.perf_counter()
         cam_pos, cam_quat, pose_mode = inputs.camera_at_frames(job.poses, job.stamps_ns, self.cfg.pose_timeout)
         chosen = selection.choose(self._candidates(job, cam_pos, cam_quat), self._interactee_id)
@@ -371,19 +391,28 @@ class WindowStream:
         out = [frame(k) for k in todo]
         last = out[-1] if todo and todo[-1] == F - 1 else frame(F - 1)
         vel = raw.transl[-1] - raw.transl[-2] if F > 1 else np.zeros(3, np.float32)
-        dropped = 0
+        total_ms = (time.perf_counter() - t_start) * 1e3
+        return WindowResult(out, job.window_index, inference_ms, total_ms, used_inter, bool(est.used_scene), bid,
+                            pose_mode, warm is not None, 0, committed=False,
+                            _commit=(job.epoch, job.indices, world, last, vel))  # fmt: skip
+
+    def commit(self, result: WindowResult) -> WindowResult:
+        """Record a computed window in the ledger: ``result.frames`` become the frames to publish now (those not
+        published meanwhile from the latest window), ``dropped_frames`` the frames that fell out before any
+        estimate. A window of an old epoch (the stream was reset) publishes nothing."""
+        if result.committed:
+            return result
+        epoch, indices, world, last, vel = result._commit
         with self._lock:
             self.counters.windows_done += 1
-            if job.epoch == self.epoch:
-                out, dropped = self._ledger.commit(job.indices, out, world, last, vel)
+            if epoch == self.epoch:
+                out, dropped = self._ledger.commit(indices, result.frames, world, last, vel)
                 self.counters.frames_published += len(out)
                 self.counters.frames_from_window += len(out)
                 self.counters.frames_dropped += dropped
             else:
-                out = []
-        total_ms = (time.perf_counter() - t_start) * 1e3
-        return WindowResult(out, job.window_index, inference_ms, total_ms, used_inter, bool(est.used_scene), bid,
-                            pose_mode, warm is not None, dropped)  # fmt: skip
+                out, dropped = [], 0
+        return replace(result, frames=out, dropped_frames=dropped, committed=True, _commit=None)
 
     def _samples_world(self, est, win: WindowInputs) -> SmplSamples:
         """All K samples in the world frame, stacked (one batched rigid map over K * F frames)."""

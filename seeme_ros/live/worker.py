@@ -45,7 +45,8 @@ def percentile(values, q: float) -> float:
 
 class StreamWorker:
     """Runs window jobs on one plain thread. ``submit`` never blocks: a waiting job is replaced by a newer one
-    (counted in ``superseded``). ``on_result(WindowResult)`` and ``on_error(Exception)`` run on the worker thread."""
+    (counted in ``superseded``). ``on_result(WindowResult)`` and ``on_error(Exception)`` run on the worker thread;
+    ``on_result`` runs under ``stream.output_lock`` (publish there, and take the lock around ``stream.step``)."""
 
     def __init__(self, stream, estimator, on_result, on_error=None, name: str = "seeme-window"):
         self.stream = stream
@@ -103,11 +104,13 @@ class StreamWorker:
                 job, self._pending = self._pending, None
                 self._busy = True
             try:
-                result = self.stream.run(job, self.estimator)
+                result = self.stream.compute(job, self.estimator)
+                with self.stream.output_lock:  # from the ledger's record to the last frame published: in order
+                    result = self.stream.commit(result)
+                    self.on_result(result)
                 if not result.stale:
                     self.inference_ms.append(result.inference_ms)
                     self.total_ms.append(result.total_ms)
-                self.on_result(result)
             except Exception as exc:  # noqa: BLE001 - a bad window must not kill the worker
                 self.errors += 1
                 if self.on_error is not None:

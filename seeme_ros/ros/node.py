@@ -194,28 +194,28 @@ class SeemeCore:
 
     def _push_frame(self, stamp_ns: int, arrival: float) -> None:
         t0 = time.perf_counter()
-        step = self.stream.step(stamp_ns, arrival)
-        if self.stream.counters.resets != self._resets_seen:
-            self._resets_seen = self.stream.counters.resets
-            if self.output is not None:
-                self.output.forget_newest()
-            self.rejected["time_backwards"] += 1
-            self.log.warning("time went backwards (looping bag?): window reset", throttle_duration_sec=5.0)
-        if step.estimate is not None:
-            self._publish_latest(step.estimate, t0)
-        if step.job is not None:
-            replaced = self.worker.submit(step.job)
-            if replaced is not None:  # its trigger frame will not get its own window
-                estimate = self.stream.estimate_superseded(replaced)
-                if estimate is not None:
-                    self._publish_latest(estimate, t0)
+        with self.stream.output_lock:  # estimates leave in stamp order (the worker publishes under the same lock)
+            step = self.stream.step(stamp_ns, arrival)
+            if self.stream.counters.resets != self._resets_seen:
+                self._resets_seen = self.stream.counters.resets
+                if self.output is not None:
+                    self.output.forget_newest()
+                self.rejected["time_backwards"] += 1
+                self.log.warning("time went backwards (looping bag?): window reset", throttle_duration_sec=5.0)
+            self._publish_latest(step.estimates, t0)
+            if step.job is not None:
+                replaced = self.worker.submit(step.job)
+                if replaced is not None:  # its trigger frame will not get its own window
+                    self._publish_latest(self.stream.estimate_superseded(replaced), t0)
 
-    def _publish_latest(self, frame, t0: float) -> None:
-        """A frame estimated from the latest window, published from the callback (cheap: no FK, no torch); records
+    def _publish_latest(self, frames_, t0: float) -> None:
+        """Frames estimated from the latest window, published from the callback (cheap: no FK, no torch); records
         the callback's time since ``t0`` (its start)."""
+        if not frames_:
+            return
         if self.active and self.output is not None:
-            self.output.publish([frame], visuals=False)
-            self.published_latest += 1
+            self.output.publish(frames_, visuals=False)
+            self.published_latest += len(frames_)
         self.latest_publish_ms.append((time.perf_counter() - t0) * 1e3)
 
     def _on_image(self, msg: Image) -> None:
