@@ -24,6 +24,7 @@
     history: 10.0               # s of pose / interactee samples kept
     world_frame: world
     camera_frame: headset
+    latency_budget: 0.033       # s; 0 = no graceful degradation
     publish_samples: false
     warm_strength: 0.0          # measured: 0.5 cost +48 mm MPJPE (README)
     blend_frames: 4

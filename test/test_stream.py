@@ -21,12 +21,19 @@ from seeme_ros.live.inputs import coverage as _coverage
 from seeme_ros.live.inputs import resample_body as _resample_body
 from seeme_ros.live.ledger import EXTRAPOLATE_EXTRA
 from seeme_ros.live.selection import engagement_cost
-from seeme_ros.live.settings import LiveSettings as StreamConfig
+from seeme_ros.live.settings import LiveSettings
 from seeme_ros.live.stream import WindowStream
 from seeme_ros.live.worker import StreamWorker
 from seeme_ros.metrics import accel_error
 
 FPS = 30.0
+
+
+def StreamConfig(**kw) -> LiveSettings:  # noqa: N802 - reads like the settings class it builds
+    """Stream settings for these tests: no graceful degradation unless asked (results must not depend on the
+    machine's load)."""
+    kw.setdefault("latency_budget", 0.0)
+    return LiveSettings(**kw)
 DT_NS = int(1e9 / FPS)
 T0 = 1_700_000_000 * 1_000_000_000
 UPRIGHT = np.array([np.pi / 2, 0.0, 0.0])  # SMPL body upright in a z-up world, facing -y
@@ -411,3 +418,35 @@ def test_track_to_world_equals_sequence_to_frame_per_sample():
         ref = seq[i] if name == "world" else frames.sequence_to_frame(seq[i], R, pos[i], OffsetBody())
         np.testing.assert_allclose(out.transl[i], ref.transl[0], atol=1e-5)
         np.testing.assert_allclose(np_aa_to_mat(out.global_orient[i]), np_aa_to_mat(ref.global_orient[0]), atol=1e-5)
+
+
+def test_governor_steps_down_under_load_and_back_up():
+    from seeme_ros.live import governor as gv
+
+    g = gv.Governor(gv.Level(4, 4, 1), max_stride=60, budget_s=0.033)
+    assert [str(lv) for lv in g.levels] == ["K=4 steps=4 stride=1", "K=2 steps=4 stride=1", "K=1 steps=4 stride=1",
+                                             "K=1 steps=2 stride=1", "K=1 steps=1 stride=1", "K=1 steps=1 stride=2",
+                                             "K=1 steps=1 stride=4", "K=1 steps=1 stride=8"]  # fmt: skip
+    period = 1 / 30
+    # a loaded machine: windows take 60 ms; the governor steps down every WINDOW windows, never below the ladder
+    changes = [g.observe(0.060, period) for _ in range(gv.WINDOW * 3)]
+    assert sum(changes) == 3 and g.index == 3 and "budget" in g.reason
+    # the load goes: windows take 5 ms; after UP_WINDOWS windows of headroom it climbs back, one level at a time
+    for _ in range(gv.UP_WINDOWS * 4):
+        g.observe(0.005 * g.level.cost() / g.levels[3].cost(), period)
+    assert g.index == 0 and "headroom" in g.reason
+    off = gv.Governor(gv.Level(4, 4, 1), max_stride=60, budget_s=0.0)
+    assert not any(off.observe(1.0, period) for _ in range(50)) and off.index == 0
+
+
+def test_stream_uses_the_governors_level(estimator):
+    s = WindowStream(StreamConfig(stride=1, num_samples=2, num_inference_steps=2, latency_budget=1e-6),
+                     estimator.window_cfg)  # fmt: skip
+    triggers = []
+    for i in range(16 + 150):  # every window is over the (tiny) budget: the governor walks down the whole ladder
+        for job in feed(s, 1, start=i):
+            triggers.append(job.indices[-1])
+            s.run(job, estimator)
+    g = s.governor
+    assert g.index == len(g.levels) - 1 and str(g.level) == "K=1 steps=1 stride=8" and s.stride == 8
+    assert np.diff(triggers)[-2:].tolist() == [8, 8] and np.diff(triggers)[0] == 1  # the stride followed it

@@ -194,6 +194,7 @@ def score_sequence(estimator, inputs: EvalInputs, setting: str, opts: EvalOption
         stride=opts.stride or F, num_samples=K, num_inference_steps=opts.steps, guidance_scale=opts.guidance,
         seed=opts.seed, use_scene=use_scene, use_interactee=use_inter, publish_samples=K > 1,
         warm_strength=0.0 if setting == "mean_pose" else opts.warm_strength, blend_frames=opts.blend_frames,
+        latency_budget=0.0,  # offline: every window at the asked setting, however long it takes
     )  # fmt: skip
     period = 1e9 / inputs.fps
     lookahead = int(round(estimator.window_cfg.interactee_offset * period)) if setting == "future" else 0

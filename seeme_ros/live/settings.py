@@ -173,6 +173,13 @@ class LiveSettings:
         check=_frame_name,
         scope="node",
     )
+    latency_budget: float = _spec(
+        "latency_budget",
+        "Window time budget (s): when windows take longer than this (or than the time between two windows) the "
+        "sampling steps down (K, then steps, then stride) and back up when there is headroom; 0 = never.",
+        True,
+        float_range=(0.0, 10.0),
+    )
     publish_samples: bool = _spec("publish_samples", "Put the K diffusion samples into every WearerEstimate.", True)
     warm_strength: float = _spec(
         "warm_strength",

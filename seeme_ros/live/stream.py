@@ -45,7 +45,7 @@ import numpy as np
 
 from seeme_ros.body import fk, frames
 from seeme_ros.body.params import SmplSequence
-from seeme_ros.live import inputs, scene, selection, worker
+from seeme_ros.live import governor, inputs, scene, selection, worker
 from seeme_ros.live.inputs import NS, BodyTimelines, BodyTrack, Poses, PoseTimeline
 from seeme_ros.live.ledger import FrameEstimate, Ledger, blend, hold_extend
 from seeme_ros.live.settings import LiveSettings
@@ -147,6 +147,7 @@ class WindowStream:
         self._scene: scene.Scene | None = None
         self._scene_version = 0
         self.epoch = -1
+        self.governor: governor.Governor | None = None  # built at the first window (needs the checkpoint's steps)
         self._reset_state()
 
     # --- state ----------------------------------------------------------------------------------------------------
@@ -177,6 +178,20 @@ class WindowStream:
     def fill(self) -> float:
         with self._lock:
             return len(self._frames) / self.F
+
+    @property
+    def stride(self) -> int:
+        """The stride in effect: the configured one, or the governor's while it has stepped down."""
+        g = self.governor
+        return g.level.stride if g is not None and g.index > 0 else self.cfg.stride
+
+    def _level(self, estimator) -> governor.Level:
+        """The sampling level of the next window; the governor follows runtime changes of K and the steps."""
+        base = governor.Level(self.cfg.num_samples, worker.sample_steps(estimator, self.cfg), self.cfg.stride)
+        g = self.governor
+        if g is None or g.levels[0] != base or g.budget_s != self.cfg.latency_budget:
+            self.governor = g = governor.Governor(base, self.F, self.cfg.latency_budget)
+        return g.level
 
     # --- inputs ---------------------------------------------------------------------------------------------------
 
@@ -209,7 +224,7 @@ class WindowStream:
             self._prune(stamp_ns)
             job = None
             if len(self._frames) == self.F and (
-                self._last_job_index < 0 or idx - self._last_job_index >= self.cfg.stride
+                self._last_job_index < 0 or idx - self._last_job_index >= self.stride
             ):
                 job = self._make_job()
             estimates = []
@@ -228,7 +243,7 @@ class WindowStream:
             return self._claim(job.indices[-1])
 
     def _claim(self, idx: int) -> list[FrameEstimate]:
-        est = self._ledger.claim_through(list(self._frames), idx, self.cfg.stride)
+        est = self._ledger.claim_through(list(self._frames), idx, self.stride)
         self.counters.frames_published += len(est)
         self.counters.frames_from_latest += len(est)
         return est
@@ -350,8 +365,9 @@ class WindowStream:
         with self._lock:
             previous = self._ledger.previous if job.epoch == self.epoch else None
         warm = self._warm_start(estimator, job, win, previous)
+        level = self._level(estimator)
         t_inf = time.perf_counter()
-        est = worker.estimate(estimator, win, self.cfg, warm)
+        est = worker.estimate(estimator, win, self.cfg, warm, level)
         inference_ms = (time.perf_counter() - t_inf) * 1e3
         world = window_to_world(est.mean, win, self.body_model)
         raw = world
@@ -392,6 +408,8 @@ class WindowStream:
         last = out[-1] if todo and todo[-1] == F - 1 else frame(F - 1)
         vel = raw.transl[-1] - raw.transl[-2] if F > 1 else np.zeros(3, np.float32)
         total_ms = (time.perf_counter() - t_start) * 1e3
+        period = float(np.median(np.diff(job.stamps_ns))) / NS if F > 1 else 1.0 / self.window_cfg.fps
+        self.governor.observe(total_ms / 1e3, period)
         return WindowResult(out, job.window_index, inference_ms, total_ms, used_inter, bool(est.used_scene), bid,
                             pose_mode, warm is not None, 0, committed=False,
                             _commit=(job.epoch, job.indices, world, last, vel))  # fmt: skip

@@ -24,12 +24,13 @@ def sample_steps(estimator, settings: LiveSettings) -> int:
     return settings.num_inference_steps or int(estimator.cfg.diffusion.sample_steps)
 
 
-def estimate(estimator, win, settings: LiveSettings, warm_start=None):
-    """One window through the estimator with the live settings (the only translation of names)."""
+def estimate(estimator, win, settings: LiveSettings, warm_start=None, level=None):
+    """One window through the estimator with the live settings (the only translation of names); ``level`` (a
+    ``governor.Level``) replaces K and the steps while the governor has stepped down."""
     return estimator.estimate(
         win,
-        num_samples=settings.num_samples,
-        steps=sample_steps(estimator, settings),
+        num_samples=settings.num_samples if level is None else level.num_samples,
+        steps=sample_steps(estimator, settings) if level is None else level.steps,
         guidance=settings.guidance_scale,
         seed=settings.seed,
         warm_start=warm_start,

@@ -108,6 +108,13 @@ def node_report(core) -> DiagnosticArray:
         rep.add("dropped steps (superseded windows)", str(c.windows_superseded))
         rep.add("window resets", str(c.resets))
         rep.add("scene loaded", str(stream.has_scene))
+        g = stream.governor
+        if g is not None:
+            rep.add("sampling level", f"{g.index} of {len(g.levels) - 1}")
+            rep.add("sampling", str(g.level))
+            rep.add("latency budget (ms)", f"{g.budget_s * 1e3:.0f}")
+            if g.index > 0:
+                rep.warn(f"sampling stepped down to {g.level} ({g.reason})")
     if core.worker is not None:
         rep.add("inference p50 (ms)", f"{percentile(core.worker.inference_ms, 50):.1f}")
         rep.add("inference p95 (ms)", f"{percentile(core.worker.inference_ms, 95):.1f}")

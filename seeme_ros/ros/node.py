@@ -66,6 +66,7 @@ class SeemeCore:
         self.published_latest = 0  # frames published at arrival from the latest window (executor thread)
         self.latest_publish_ms: deque[float] = deque(maxlen=600)  # callback time of those (claim + publish)
         self._resets_seen = 0
+        self._level_changes = 0
         self.bad_parameters = params.declare(node)
         for reason in self.bad_parameters:
             self.log.error(f"invalid parameter: {reason}")
@@ -290,6 +291,10 @@ class SeemeCore:
 
     def _on_result(self, result: WindowResult) -> None:
         self.last_result = result
+        g = self.stream.governor if self.stream is not None else None
+        if g is not None and g.changes != self._level_changes:
+            self._level_changes = g.changes
+            self.log.warning(f"sampling now {g.level} (level {g.index}): {g.reason}")
         if not result.frames or not self.active or self.output is None:
             return
         self.output.publish(result.frames)
