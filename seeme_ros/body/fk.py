@@ -2,7 +2,8 @@
 
 A body model has ``forward(global_orient (..., 3), body_pose (..., 23, 3), transl (..., 3), betas (..., 10)) ->
 (joints (..., 24, 3), global_rots (..., 24, 3, 3))`` (torch, batched, differentiable) and ``pelvis_offset(betas)``,
-the pelvis position in the canonical rest frame (so that pelvis = pelvis_offset + transl).
+the pelvis position in the canonical rest frame (so that pelvis = pelvis_offset + transl). The shared input
+broadcasting and kinematic chain live in ``chain.py``; the smplx-backed model in ``smpl_model.py``.
 """
 
 from __future__ import annotations
@@ -10,43 +11,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from seeme_ros.body.chain import broadcast_inputs, kinematic_chain
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.rotations import aa_to_mat
-from seeme_ros.body.skeleton import NUM_JOINTS, PARENTS, REST_JOINT_FRACTIONS, height_from_betas
-
-
-def _broadcast_inputs(global_orient, body_pose, transl, betas):
-    """Common batch shape of the four inputs, as torch tensors of global_orient's float dtype and device."""
-    ref = global_orient if isinstance(global_orient, torch.Tensor) else torch.as_tensor(global_orient)
-    dtype = ref.dtype if ref.is_floating_point() else torch.get_default_dtype()
-    go, bp, tr, be = (torch.as_tensor(x, dtype=dtype, device=ref.device) for x in (ref, body_pose, transl, betas))
-    if go.shape[-1:] != (3,) or bp.shape[-2:] != (23, 3) or tr.shape[-1:] != (3,) or be.shape[-1:] != (10,):
-        raise ValueError(
-            f"body model inputs: global_orient {tuple(go.shape)}, body_pose {tuple(bp.shape)}, transl "
-            f"{tuple(tr.shape)}, betas {tuple(be.shape)}; expected (..., 3), (..., 23, 3), (..., 3), (..., 10)"
-        )
-    batch = torch.broadcast_shapes(go.shape[:-1], bp.shape[:-2], tr.shape[:-1], be.shape[:-1])
-    return (
-        go.expand(*batch, 3),
-        bp.expand(*batch, 23, 3),
-        tr.expand(*batch, 3),
-        be.expand(*batch, 10),
-        batch,
-    )
-
-
-def kinematic_chain(local_rots: torch.Tensor, rest: torch.Tensor, parents=PARENTS):
-    """Standard SMPL chain. local_rots (..., J, 3, 3), rest joints (..., J, 3) -> posed joints relative to the rest root
-    position (the root stays at rest[0]) and global rotations (..., J, 3, 3)."""
-    rots = [local_rots[..., 0, :, :]]
-    joints = [rest[..., 0, :]]
-    for j in range(1, len(parents)):
-        p = parents[j]
-        rots.append(rots[p] @ local_rots[..., j, :, :])
-        offset = (rest[..., j, :] - rest[..., p, :]).unsqueeze(-1)
-        joints.append(joints[p] + (rots[p] @ offset).squeeze(-1))
-    return torch.stack(joints, dim=-2), torch.stack(rots, dim=-3)
-
+from seeme_ros.body.skeleton import NUM_JOINTS, REST_JOINT_FRACTIONS, height_from_betas
 
 _REST_FRACTIONS = torch.from_numpy(np.array(REST_JOINT_FRACTIONS))
 
@@ -66,7 +34,7 @@ class BuiltinSkeleton:
         return frac * height_from_betas(betas)[..., None, None]
 
     def forward(self, global_orient, body_pose, transl, betas):
-        go, bp, tr, be, _ = _broadcast_inputs(global_orient, body_pose, transl, betas)
+        go, bp, tr, be, _ = broadcast_inputs(global_orient, body_pose, transl, betas)
         local = aa_to_mat(torch.cat([go.unsqueeze(-2), bp], dim=-2))
         joints, rots = kinematic_chain(local, self.rest_joints(be))
         return joints + tr.unsqueeze(-2), rots

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from seeme_ros.body.chain import broadcast_inputs, global_rotations
 from seeme_ros.body.rotations import aa_to_mat
 from seeme_ros.body.skeleton import NUM_JOINTS, PARENTS
 
@@ -147,9 +148,7 @@ class SmplxBody:
         return self._model
 
     def forward(self, global_orient, body_pose, transl, betas):
-        from seeme_ros.body.fk import _broadcast_inputs
-
-        go, bp, tr, be, batch = _broadcast_inputs(global_orient, body_pose, transl, betas)
+        go, bp, tr, be, batch = broadcast_inputs(global_orient, body_pose, transl, betas)
         model = self._model_for(go)
         n = int(np.prod(batch)) if len(batch) else 1
         out = model(
@@ -161,10 +160,7 @@ class SmplxBody:
         )
         joints = out.joints[:, :NUM_JOINTS, :].reshape(*batch, NUM_JOINTS, 3)
         local = aa_to_mat(torch.cat([go.unsqueeze(-2), bp], dim=-2))
-        rots = [local[..., 0, :, :]]
-        for j in range(1, NUM_JOINTS):
-            rots.append(rots[self.parents[j]] @ local[..., j, :, :])
-        return joints, torch.stack(rots, dim=-3)
+        return joints, global_rotations(local, self.parents)
 
     __call__ = forward
 

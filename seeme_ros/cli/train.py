@@ -30,7 +30,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from seeme_ros.body.fk import BuiltinSkeleton, kinematic_chain
+from seeme_ros.body.chain import kinematic_chain
+from seeme_ros.body.fk import BuiltinSkeleton
 from seeme_ros.config import ConfigError, load_dataclass, load_yaml, to_dict
 from seeme_ros.data.windows import (
     ConditionedDataset,
