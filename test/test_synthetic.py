@@ -59,10 +59,6 @@ def _heading_angle(rots, joints, other_joints):
 # ---- config, determinism, splits ----------------------------------------------------------------------------------
 
 
-def test_yaml_equals_dataclass_defaults(cfg):
-    assert cfg == SyntheticConfig()
-
-
 def test_same_seed_same_episode_and_seeds_differ(cfg):
     a, b, c = generate_episode(11, cfg), generate_episode(11, cfg), generate_episode(12, cfg)
     for name in ("global_orient", "body_pose", "transl", "betas"):

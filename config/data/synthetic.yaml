@@ -1,6 +1,5 @@
-# Synthetic two-person interaction generator (seeme_ros/data/synthetic.py, SyntheticConfig).
-# Every key is required to match the dataclass (unknown keys are rejected); test_synthetic checks that these values
-# equal the dataclass defaults.
+# Synthetic two-person interaction generator (seeme_ros/data/synthetic/, SyntheticConfig).
+# Every key is required (the dataclass has no defaults: the values are written here only); unknown keys are rejected.
 fps: 30.0
 episode_seconds: 10.0            # 300 frames at 30 fps
 scene_points: 20000              # surface samples of floor, walls and furniture (tops and sides)
