@@ -75,6 +75,7 @@ class StreamConfig:
     seed: int = 0
     use_scene: bool = True
     use_interactee: bool = True
+    use_camera: bool = True  # the headset-trajectory condition (checkpoints trained with it; conditions.py)
     scene_points: int = 0  # 0: the checkpoint's N
     scene_crop_radius: float = 0.0  # 0: the checkpoint's radius
     interactee_timeout: float = 0.5  # s
@@ -674,6 +675,7 @@ class WindowStream:
             seed=self.cfg.seed,
             warm_start=warm,
             warm_strength=self.cfg.warm_strength,
+            use_camera=self.cfg.use_camera,
         )
         inference_ms = (time.perf_counter() - t_inf) * 1e3
         world = window_to_world(est.mean, win, self.body_model)

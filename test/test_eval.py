@@ -254,7 +254,7 @@ def test_cmu_pair_evaluates(ckpt, tmp_path, capsys):
 
 def test_mean_pose_baseline_a_runs_through_the_stream(estimator, capsys, ckpt, tmp_path):
     from seeme_ros.body.rotations import np_aa_to_mat
-    from seeme_ros.model.evaluate import MeanPoseBaseline, _heading
+    from seeme_ros.eval.baselines import MeanPoseBaseline, _heading
 
     base = runner.fit_mean_pose(estimator.window_cfg, episodes=2)
     again = runner.fit_mean_pose(estimator.window_cfg, episodes=2)

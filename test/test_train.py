@@ -21,7 +21,9 @@ from seeme_ros.model import ModelConfig, SeeMe
 from seeme_ros.model.checkpoint import read_metadata
 from seeme_ros.model.diffusion import LatentDiffusion
 from seeme_ros.model.estimator import Estimator
-from seeme_ros.model.evaluate import evaluate_windowset, format_table
+from seeme_ros.train.config import CondDropoutConfig, LossConfig, TrainConfig
+from seeme_ros.train.objectives import DenoiserObjective, VAEObjective
+from seeme_ros.train.validation import evaluate_windowset, format_table
 from seeme_ros.window import WindowConfig, make_window, points_to_world
 
 F = 8
@@ -88,7 +90,7 @@ def test_real_training_steps_reduce_both_losses(episodes):
     model = SeeMe(cfg)
     motion = MotionDataset(ws)
     model.feat_norm.fit(model.codec.encode(motion.orient, motion.pose, motion.transl))
-    vae_obj = train.VAEObjective(model, train.LossConfig())
+    vae_obj = VAEObjective(model, LossConfig())
     batch = _batch(motion, 16)
     opt = torch.optim.AdamW(model.vae.parameters(), lr=3e-3)
     losses = []
@@ -102,7 +104,7 @@ def test_real_training_steps_reduce_both_losses(episodes):
     assert losses[-1] < 0.8 * losses[0], losses
 
     model.vae.eval().requires_grad_(False)
-    den_obj = train.DenoiserObjective(model, LatentDiffusion(cfg.diffusion), train.CondDropoutConfig())
+    den_obj = DenoiserObjective(model, LatentDiffusion(cfg.diffusion), CondDropoutConfig())
     dbatch = _batch(ConditionedDataset(ws, noisy=True, seed=0), 16)
     opt = torch.optim.AdamW(model.denoiser.parameters(), lr=3e-3)
     losses = []
@@ -176,4 +178,4 @@ def test_cli_rejects_bad_config(tmp_path, capsys):
     assert "unknown key" in capsys.readouterr().err
     assert train.main(["denoiser", "--out", str(tmp_path / "o")]) == 2
     assert "needs the trained VAE" in capsys.readouterr().err
-    assert to_dict(train.TrainConfig(stage="vae"))["optim"]["lr"] == 1e-4
+    assert to_dict(TrainConfig(stage="vae"))["optim"]["lr"] == 1e-4

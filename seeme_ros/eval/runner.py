@@ -15,44 +15,37 @@ As in the paper's protocol the wearer's ground-truth shape (betas) is given to f
 distance bin (``metrics.distance_bin``) and mutual gaze within 30 / 60 degrees (``metrics.mutual_gaze``), where the
 true interactee is known.
 
-Baselines: "mean_pose" is baseline (a), ``model.evaluate.MeanPoseBaseline`` (the training set's mean pose at the mean
-wearer-interactee offset, facing the interactee; fit with ``fit_mean_pose``) behind the estimator interface the stream
-calls (``MeanPoseEstimator``), so it runs through the same stream and scoring as the model; "uncond" (null interactee
-and scene tokens) is baseline (b).
+The settings and the conditions each gives the model are ``conditions.CONDITIONS`` (shared with training
+validation); every block is scored by ``eval.scoring.score_window`` (shared with training validation and the demo).
+Baselines: "mean_pose" is baseline (a), ``eval.baselines.MeanPoseEstimator`` (the training set's mean pose at the mean
+wearer-interactee offset, facing the interactee; fit with ``fit_mean_pose``), run through the same stream and scoring
+as the model; "uncond" (null interactee, scene and headset-trajectory tokens) is baseline (b).
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from seeme_ros.body.fk import sequence_joints
 from seeme_ros.body.params import SmplSequence
+from seeme_ros.conditions import CONDITIONS, MODEL_SETTINGS, SETTINGS
+from seeme_ros.eval.baselines import MEAN_POSE_EPISODES, MeanPoseEstimator, fit_mean_pose
 from seeme_ros.eval.inputs import BODY_ID, EvalInputs, match_stamps
-from seeme_ros.metrics import DISTANCE_BINS, METRIC_KEYS, MetricAccumulator, distance_bin, mutual_gaze, window_metrics
-from seeme_ros.model.estimator import Estimate, SmplSamples
-from seeme_ros.model.evaluate import MeanPoseBaseline
+from seeme_ros.eval.scoring import score_window
+from seeme_ros.metrics import DISTANCE_BINS, METRIC_KEYS, MetricAccumulator
 from seeme_ros.stream import StreamConfig, WindowStream
 
-SETTINGS = ("full", "no_scene", "no_interactee", "uncond", "future", "mean_pose")
-# setting -> (use_interactee, use_scene); mean_pose uses the interactee only to place and turn the mean pose
-CONDITIONS = {
-    "full": (True, True),
-    "no_scene": (True, False),
-    "no_interactee": (False, True),
-    "uncond": (False, False),
-    "future": (True, True),
-    "mean_pose": (True, False),
-}
+__all__ = ["BASELINES", "MEAN_POSE_EPISODES", "SETTINGS", "EvalOptions", "EvalResult", "MeanPoseEstimator",
+           "evaluate", "fit_mean_pose", "replay", "score_sequence"]  # fmt: skip
 # setting -> (baseline label, description) for the settings that are the model card's baselines
 BASELINES = {
     "mean_pose": ("a", "the training set's mean pose at the mean wearer-interactee offset, facing the interactee "
-                       "(model.evaluate.MeanPoseBaseline)"),
-    "uncond": ("b", "the unconditional model (null interactee and scene tokens)"),
+                       "(eval.baselines.MeanPoseBaseline)"),
+    "uncond": ("b", "the unconditional model (null interactee, scene and headset-trajectory tokens)"),
 }  # fmt: skip
-MEAN_POSE_EPISODES = 100  # synthetic train episodes the mean_pose baseline is fit on (the checkpoint card's protocol)
 BREAKDOWN_VALUES = {"distance": DISTANCE_BINS, "gaze30": ("yes", "no"), "gaze60": ("yes", "no")}
 SCHEMA_VERSION = 1
 
@@ -101,48 +94,6 @@ class SequenceStats:
     model_windows: int = 0  # windows the stream ran
 
 
-def fit_mean_pose(window_cfg, episodes: int = MEAN_POSE_EPISODES, stride: int = 0) -> MeanPoseBaseline:
-    """Baseline (a) fit on the first ``episodes`` synthetic train episodes (clean wearer and interactee), windows of
-    the checkpoint's geometry every ``stride`` frames (0: F, non-overlapping); deterministic."""
-    from seeme_ros.data import synthetic
-    from seeme_ros.data.windows import build_windows, load_episodes
-
-    eps = load_episodes("train", episodes, synthetic.default_config())
-    return MeanPoseBaseline.fit(build_windows(eps, window_cfg, stride or window_cfg.frames))
-
-
-class MeanPoseEstimator:
-    """Baseline (a) behind the part of ``model.estimator.Estimator`` that ``stream.WindowStream`` uses: every window's
-    estimate is ``MeanPoseBaseline.predict`` (one deterministic 'sample'; no latent, so no warm start)."""
-
-    def __init__(self, baseline: MeanPoseBaseline, window_cfg, body_model, name: str = "mean_pose"):
-        self.baseline = baseline
-        self.window_cfg = window_cfg
-        self.body_model = body_model
-        self.checkpoint_id = name
-        self.wearer_betas = np.zeros(10, np.float32)
-
-    def estimate(self, win, num_samples: int = 1, steps: int = 20, guidance: float = 1.0, seed: int = 0,
-                 warm_start=None, warm_strength: float = 0.5, use_interactee: bool = True, use_scene: bool = True,
-                 use_camera: bool = True, betas=None) -> Estimate:  # fmt: skip
-        if warm_start is not None:
-            raise ValueError("the mean_pose baseline has no latent to warm-start")
-        F = self.window_cfg.frames
-        b = np.asarray(self.wearer_betas if betas is None else betas, np.float32)
-        win = win if use_interactee else replace(win, interactee=None)
-        seq = self.baseline.predict(win, F, b)
-        joints, _ = sequence_joints(seq, self.body_model)
-        return Estimate(
-            samples=SmplSamples(seq.global_orient[None], seq.body_pose[None], seq.transl[None], b.copy()),
-            joints=joints[None].astype(np.float32), mean=seq, mean_joints=joints.astype(np.float32),
-            joint_std=np.zeros((0, 24), np.float32), latent=np.zeros((1, 0), np.float32),
-            used_interactee=win.interactee is not None, used_scene=False,
-        )  # fmt: skip
-
-    def encode_motion(self, seq_canonical):
-        raise ValueError("the mean_pose baseline has no latent to warm-start")
-
-
 def replay(estimator, inputs: EvalInputs, cfg: StreamConfig, interactee_lookahead_ns: int = 0) -> tuple[list, int]:
     """Push ``inputs`` through a fresh ``WindowStream`` and run every window job; returns (frame estimates in
     publication order, windows run). ``interactee_lookahead_ns``: interactee samples are pushed that much earlier
@@ -186,12 +137,13 @@ def replay(estimator, inputs: EvalInputs, cfg: StreamConfig, interactee_lookahea
 def score_sequence(estimator, inputs: EvalInputs, setting: str, opts: EvalOptions) -> tuple[list[WindowRecord],
                                                                                                SequenceStats]:
     """Replay one sequence under one condition setting and score its windows."""
-    use_inter, use_scene = CONDITIONS[setting]
+    cond = CONDITIONS[setting]
     F = estimator.window_cfg.frames
     K = opts.num_samples
     cfg = StreamConfig(
         stride=opts.stride or F, num_samples=K, num_inference_steps=opts.steps, guidance_scale=opts.guidance,
-        seed=opts.seed, use_scene=use_scene, use_interactee=use_inter, publish_samples=K > 1,
+        seed=opts.seed, use_scene=cond.scene, use_interactee=cond.interactee, use_camera=cond.camera,
+        publish_samples=K > 1,
         warm_strength=0.0 if setting == "mean_pose" else opts.warm_strength, blend_frames=opts.blend_frames,
     ).validate()  # fmt: skip
     period = 1e9 / inputs.fps
@@ -222,24 +174,21 @@ def score_sequence(estimator, inputs: EvalInputs, setting: str, opts: EvalOption
         pj = np.stack([est[k].joints for k in sel]).astype(np.float64)
         pr = np.stack([est[k].joint_rots for k in sel]).astype(np.float64)
         tj, tr = gj[gt_idx[sel]].astype(np.float64), gr[gt_idx[sel]].astype(np.float64)
-        m = window_metrics(pj, tj, pr[:, 0], tr[:, 0], inputs.fps)
+        inter = {}
+        if ij is not None and np.all(igt_idx[sel] >= 0):
+            ii = igt_idx[sel]
+            inter = {"interactee_joints": ij[ii], "gt_rots": tr, "interactee_rots": ir[ii]}
+        sc = score_window(pj, tj, pr[:, 0], tr[:, 0], inputs.fps, **inter)
         best = None
         if K > 1 and all(est[k].samples is not None for k in sel):
             best = _best_of_k([est[k].samples for k in sel], tj, tr, inputs.fps, bm)
-        breakdown, dist = {}, None
-        if ij is not None and np.all(igt_idx[sel] >= 0):
-            ii = igt_idx[sel]
-            breakdown["distance"] = distance_bin(tj, ij[ii])
-            dist = float(np.linalg.norm(tj[:, 0, :2] - ij[ii][:, 0, :2], axis=-1).mean())
-            for th in (30, 60):
-                breakdown[f"gaze{th}"] = "yes" if mutual_gaze(tr, tj, ir[ii], ij[ii], float(th)) else "no"
         pa = pj - pj[:, :1]
         ta = tj - tj[:, :1]
         err = np.linalg.norm(pa - ta, axis=-1) * 1000.0  # (n, 24)
         trans = np.linalg.norm((pj[:, 0] - pj[0, 15]) - (tj[:, 0] - tj[0, 15]), axis=-1) * 1000.0
         records.append(WindowRecord(
-            sequence=inputs.name, setting=setting, index=b, frames=int(sel.size), metrics=m, best_of_k=best,
-            breakdown=breakdown, distance_m=dist, per_joint_mm=err.mean(0), per_frame_mpjpe_mm=err.mean(1),
+            sequence=inputs.name, setting=setting, index=b, frames=int(sel.size), metrics=sc.metrics, best_of_k=best,
+            breakdown=sc.breakdown, distance_m=sc.distance_m, per_joint_mm=err.mean(0), per_frame_mpjpe_mm=err.mean(1),
             per_frame_translation_mm=trans, t_s=(stamps[sel] - t0) / 1e9,
             interactee_used=float(np.mean([est[k].used_interactee for k in sel])),
             scene_used=float(np.mean([est[k].used_scene for k in sel])),
@@ -255,7 +204,7 @@ def _best_of_k(samples: list[SmplSequence], tj, tr, fps: float, body_model) -> d
     for k in range(K):
         seq = SmplSequence.concat(s[k] for s in samples)
         j, r = sequence_joints(seq, body_model)
-        m = window_metrics(j.astype(np.float64), tj, r[:, 0].astype(np.float64), tr[:, 0], fps)
+        m = score_window(j.astype(np.float64), tj, r[:, 0].astype(np.float64), tr[:, 0], fps).metrics
         if best is None or m["mpjpe_mm"] < best["mpjpe_mm"]:
             best = dict(m, sample=k)
     return best
@@ -283,7 +232,7 @@ class EvalResult:
     stats: list[SequenceStats] = field(default_factory=list)
 
 
-def evaluate(estimator, sequences: list[EvalInputs], settings=SETTINGS[:4], opts: EvalOptions | None = None,
+def evaluate(estimator, sequences: list[EvalInputs], settings=MODEL_SETTINGS, opts: EvalOptions | None = None,
              future_estimator=None, future_unavailable: str = "", checkpoint: str = "", source: str = "",
              progress: bool = False, mean_pose: MeanPoseEstimator | None = None,
              mean_pose_unavailable: str = "") -> EvalResult:  # fmt: skip
@@ -356,8 +305,9 @@ def evaluate(estimator, sequences: list[EvalInputs], settings=SETTINGS[:4], opts
             entry.update(counts)
             entry["interactee_used_fraction"] = float(np.mean(used)) if used else 0.0
             entry["scene_used_fraction"] = float(np.mean(used_scene)) if used_scene else 0.0
-            entry["conditions"] = {"interactee": CONDITIONS[s][0], "scene": CONDITIONS[s][1],
-                                   "camera_trajectory": bool(est.window_cfg.use_camera_trajectory)}  # fmt: skip
+            c = CONDITIONS[s]
+            entry["conditions"] = {"interactee": c.interactee, "scene": c.scene,
+                                   "camera_trajectory": c.camera and bool(est.window_cfg.use_camera_trajectory)}
             entry["checkpoint"] = est.checkpoint_id
             if s in BASELINES:
                 entry["baseline"] = BASELINES[s][0]
