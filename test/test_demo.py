@@ -19,9 +19,14 @@ from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.rotations import np_aa_to_mat, np_quat_xyzw_to_mat
 from seeme_ros.cli import demo
 from seeme_ros.data.bags import BagReader, BagWriter
+from seeme_ros.eval.session_score import consecutive_runs
 from seeme_ros.ros import conversions as cv
 from seeme_ros.ros import demo_nodes as dn
 from seeme_ros.ros import qos
+from seeme_ros.ros.demo_session import node_parameters
+from seeme_ros.sim import headset
+from seeme_ros.sim.interactee import to_headset
+from seeme_ros.sim.world import synthetic_source
 
 SEED, DURATION = 3, 2.5
 SUMMARY_KEYS = ("frames_sent", "estimates_received", "missing", "estimate_rate_hz", "latency_ms", "node_latency_ms",
@@ -76,14 +81,14 @@ def test_synthetic_demo_records_scores_and_plots(synthetic_run):
         bodies = [deserialize_message(m.rawdata, InteracteeBody) for m in r.messages(["/interactee/body"])]
         img = deserialize_message(next(r.messages(["/headset/image"])).rawdata, Image)
     # the recorded ground truth is the episode's wearer, one message per headset frame, stamps 1/30 s apart
-    src = dn.synthetic_source(SEED, DURATION, "conversation")
+    src = synthetic_source(SEED, DURATION, "conversation")
     stamps = np.array([cv.stamp_to_ns(g.header.stamp) for g in gt])
     assert np.allclose(np.diff(stamps), 1e9 / 30, atol=1)
     np.testing.assert_allclose(np.array([g.transl for g in gt]), src.wearer.transl[:n], atol=1e-5)
     assert all(g.header.frame_id == "world" for g in gt)
     # the interactee goes out in the headset frame, only for frames the simulated estimator tracked
     assert len(bodies) == int(src.interactee_valid[:n].sum()) and {b.header.frame_id for b in bodies} == {"headset"}
-    assert img.encoding == "mono8" and (img.width, img.height) == dn.IMAGE_SIZE and max(img.data) > 0
+    assert img.encoding == "mono8" and (img.width, img.height) == headset.IMAGE_SIZE and max(img.data) > 0
 
 
 def test_bag_replay_is_scored_against_recorded_ground_truth(synthetic_run, tmp_path, ckpt):  # noqa: F811
@@ -141,15 +146,15 @@ def test_arguments_are_checked(tmp_path, capsys):
     assert demo.main(["--out", str(tmp_path / "p"), "-p", "no_such_param=1", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "not empty" in err and "no_such_param" in err
-    assert demo.node_parameters(None, {"guidance_scale": 2})["guidance_scale"] == 2.0
+    assert node_parameters(None, {"guidance_scale": 2})["guidance_scale"] == 2.0
 
 
 # --- building blocks -----------------------------------------------------------------------------------------------
 
 
 def test_to_headset_matches_per_frame_rigid_maps():
-    src = dn.synthetic_source(1, 1.0)
-    cam = dn.to_headset(src.interactee, src.camera_pos, src.camera_quat)
+    src = synthetic_source(1, 1.0)
+    cam = to_headset(src.interactee, src.camera_pos, src.camera_quat)
     for i in (0, 7, 29):
         Rt = np_quat_xyzw_to_mat(src.camera_quat[i]).T
         ref = frames.sequence_to_frame(src.interactee[i], Rt, -Rt @ src.camera_pos[i])
@@ -166,11 +171,11 @@ def test_cdr_stamp_without_deserializing():
 def test_render_image_sees_what_is_in_front():
     cam_pos, cam_quat = np.array([0.0, 0.0, 1.5]), np.array([0.0, 0.0, 0.0, 1.0])  # looking along +x
     front = np.array([[3.0, 0.0, 1.5]])
-    img = dn.render_image(front, cam_pos, cam_quat)
-    w, h = dn.IMAGE_SIZE
+    img = headset.render_image(front, cam_pos, cam_quat)
+    w, h = headset.IMAGE_SIZE
     assert img.shape == (h, w) and img[h // 2, w // 2] > 0 and img.sum() == img[h // 2, w // 2]
-    assert dn.render_image(-front, cam_pos, cam_quat).sum() == 0  # behind the camera
-    near, far = dn.render_image(np.array([[1.0, 0, 1.5]]), cam_pos, cam_quat), img
+    assert headset.render_image(-front, cam_pos, cam_quat).sum() == 0  # behind the camera
+    near, far = headset.render_image(np.array([[1.0, 0, 1.5]]), cam_pos, cam_quat), img
     assert near.max() > far.max()  # nearer is brighter
 
 
@@ -207,4 +212,4 @@ def test_stream_moves_camera_frame_bodies_like_sequence_to_frame():
 def test_runs_split_at_gaps_and_masks():
     idx = np.array([0, 1, 2, 4, 5, 6, 7])
     mask = np.array([True, True, True, True, False, True, True])
-    assert [r.tolist() for r in demo._runs(idx, mask)] == [[0, 1, 2], [3], [5, 6]]
+    assert [r.tolist() for r in consecutive_runs(idx, mask)] == [[0, 1, 2], [3], [5, 6]]

@@ -1,8 +1,8 @@
 """seeme-bench live: 30 fps synthetic input through the real seeme_node; prints rate, latency, load and memory.
 
 Each configuration runs in its own child process (so that peak RSS and CPU belong to one configuration): the demo's
-synthetic headset, interactee estimator and scene cloud, seeme_node and an observer on one SingleThreadedExecutor,
-without recording. Configurations:
+session (``ros/demo_session.py``: the simulated headset, interactee estimator and scene cloud, seeme_node and an
+observer on one SingleThreadedExecutor), without recording, scored by ``eval/session_score.py``. Configurations:
 
 - ``default``: the shipped checkpoint (or ``--checkpoint``) with the node's DDIM steps (config/seeme_node.yaml).
 - ``paper``: the paper-size model of config/model/paper.yaml with 50 DDIM steps. No trained paper-size checkpoint
@@ -124,7 +124,8 @@ def build_paper_checkpoint(directory: Path) -> Path:
 
 def run_child(spec: dict) -> dict:
     """One configuration, in this process: returns the row of the table."""
-    from seeme_ros.cli.demo import DemoError, SessionSettings, frame_series, node_parameters, run_session, score
+    from seeme_ros.eval.session_score import frame_series, score
+    from seeme_ros.ros.demo_session import DemoError, SessionSettings, node_parameters, run_session
 
     overrides = dict(spec.get("params") or {})
     tmp = None
@@ -236,7 +237,7 @@ def main(argv=None) -> int:
         row = run_child(json.loads(args.spec))
         Path(args.result).write_text(json.dumps(row))
         return 0 if "error" not in row else 1
-    from seeme_ros.cli.demo import parse_param
+    from seeme_ros.ros.demo_session import parse_param
 
     try:
         params = dict(parse_param(t) for t in args.param)

@@ -14,15 +14,16 @@ All of them are plain nodes meant for one SingleThreadedExecutor in one process,
   ``data.bags.BagWriter`` (optional) and keeps what scoring needs (estimates, ground truth, interactee, poses, image
   arrival times) as numpy, keyed by header stamp.
 
-Stamps are ``t0 + i / fps`` (nanoseconds, system clock at start): the timer decides *when* a frame goes out, never
-its stamp; a late tick publishes every frame that is due (catch-up), so no frame is skipped.
+The simulation behind them (the episode, the camera images, what the estimator reports) is ROS-free, in
+``seeme_ros/sim/``; these nodes only stamp and publish it. Stamps are ``t0 + i / fps`` (nanoseconds, system clock at
+start): the timer decides *when* a frame goes out, never its stamp; a late tick publishes every frame that is due
+(catch-up), so no frame is skipped.
 """
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -32,123 +33,17 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image, PointCloud2
 
-from seeme_ros.body import fk
 from seeme_ros.body.params import SmplSequence
-from seeme_ros.body.rotations import np_aa_to_mat, np_mat_to_aa, np_quat_xyzw_to_mat
 from seeme_ros.ros import conversions as cv
 from seeme_ros.ros import qos
 from seeme_ros.ros.diagnostics import values_of
+from seeme_ros.sim.headset import HeadsetCamera
+from seeme_ros.sim.interactee import InteracteeEstimatorModel
+from seeme_ros.sim.world import FrameClock, SyntheticSource
 
 GROUND_TRUTH_TOPIC = "/wearer/ground_truth"
 INTERACTEE_TRUTH_TOPIC = "/interactee/ground_truth"  # the true interactee (seeme-eval's distance / gaze breakdowns)
 GROUND_TRUTH_QOS = QoSProfile(depth=30, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-INTERACTEE_FRAMES = ("headset", "world")
-IMAGE_SIZE = (64, 48)  # width, height
-IMAGE_HFOV_DEG = 64.0
-RENDER_POINTS = 3000
-
-
-# --- the synthetic world --------------------------------------------------------------------------------------------
-
-
-@dataclass
-class SyntheticSource:
-    """One synthetic episode prepared for publishing (world frame)."""
-
-    fps: float
-    n_frames: int  # frames to publish
-    camera_pos: np.ndarray  # (T, 3)
-    camera_quat: np.ndarray  # (T, 4) xyzw
-    wearer: SmplSequence  # ground truth
-    interactee: SmplSequence  # as the simulated estimator reports it (noisy, held over dropouts)
-    interactee_valid: np.ndarray  # (T,) bool: frames the estimator reports
-    interactee_true: SmplSequence  # ground truth
-    interactee_true_joints: np.ndarray  # (T, 24, 3): drawn into the images
-    scene_points: np.ndarray  # (N, 3) float32
-    scenario: str
-    seed: int
-
-
-def synthetic_source(seed: int, duration_s: float, scenario: str | None = None, cfg=None) -> SyntheticSource:
-    """An episode of the synthetic social world, long enough for ``duration_s`` seconds at the config's fps.
-
-    ``scenario`` (one of ``synthetic.SCENARIOS``) forces the first phase; None draws it from the config's weights.
-    The interactee estimate's noise is drawn from a generator seeded with ``seed`` (deterministic).
-    """
-    from seeme_ros.data import synthetic as syn
-
-    cfg = syn.default_config() if cfg is None else cfg
-    if duration_s <= 0:
-        raise ValueError(f"duration must be > 0 s, got {duration_s}")
-    if scenario is not None:
-        if scenario not in syn.SCENARIOS:
-            raise ValueError(f"unknown scenario {scenario!r} (one of {', '.join(syn.SCENARIOS)})")
-        weights = {name: (1.0 if name == scenario else 0.0) for name in syn.SCENARIOS}
-        cfg = replace(cfg, scenarios=syn.ScenarioWeights(**weights))
-    n = int(round(duration_s * cfg.fps))
-    cfg = replace(cfg, episode_seconds=max((n + 2) / cfg.fps, 30.0 / cfg.fps + 1e-6, cfg.episode_seconds))
-    ep = syn.generate_episode(seed, cfg)
-    noisy, valid = syn.noisy_interactee(ep.interactee, np.random.default_rng([seed, 1]), cfg, ep.camera_pos,
-                                        ep.camera_quat)  # fmt: skip
-    true_joints, _ = fk.sequence_joints(ep.interactee)
-    return SyntheticSource(
-        fps=float(ep.fps), n_frames=min(n, ep.num_frames), camera_pos=np.asarray(ep.camera_pos, np.float64),
-        camera_quat=np.asarray(ep.camera_quat, np.float64), wearer=ep.wearer, interactee=noisy,
-        interactee_valid=np.asarray(valid, bool), interactee_true=ep.interactee, interactee_true_joints=true_joints,
-        scene_points=np.asarray(ep.scene_points, np.float32), scenario=ep.scenario, seed=int(seed),
-    )  # fmt: skip
-
-
-@dataclass
-class FrameClock:
-    """Stamp of headset frame i: ``t0_ns + i * dt``."""
-
-    fps: float
-    t0_ns: int = 0
-
-    def stamp(self, i: int) -> int:
-        return self.t0_ns + int(round(i * 1e9 / self.fps))
-
-    def index(self, stamp_ns: int) -> int:
-        return int(round((stamp_ns - self.t0_ns) * self.fps / 1e9))
-
-
-def render_image(points_world: np.ndarray, cam_pos, cam_quat, width: int = IMAGE_SIZE[0], height: int = IMAGE_SIZE[1],
-                 hfov_deg: float = IMAGE_HFOV_DEG, bright: np.ndarray | None = None) -> np.ndarray:
-    """(height, width) uint8 pinhole view from the headset (REP 103 body frame: x forward): brighter = nearer.
-    ``bright`` points (e.g. the interactee's joints) are drawn at full brightness as 2x2 dots."""
-    img = np.zeros((height, width), np.uint8)
-    R = np_quat_xyzw_to_mat(np.asarray(cam_quat, np.float64))
-    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
-
-    def project(pts):
-        local = (np.asarray(pts, np.float64) - np.asarray(cam_pos, np.float64)) @ R  # rows: R^T (p - c)
-        x = local[:, 0]
-        ok = x > 0.1
-        local, x = local[ok], x[ok]
-        u = np.round(width / 2.0 - f * local[:, 1] / x).astype(int)
-        v = np.round(height / 2.0 - f * local[:, 2] / x).astype(int)
-        inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        return u[inside], v[inside], x[inside]
-
-    u, v, d = project(points_world)
-    order = np.argsort(-d)  # far first, near overwrites
-    img[v[order], u[order]] = np.clip(255.0 - 28.0 * d[order], 40.0, 230.0).astype(np.uint8)
-    if bright is not None:
-        u, v, _ = project(bright)
-        for du in (0, 1):
-            for dv in (0, 1):
-                img[np.minimum(v + dv, height - 1), np.minimum(u + du, width - 1)] = 255
-    return img
-
-
-def to_headset(seq: SmplSequence, cam_pos: np.ndarray, cam_quat: np.ndarray) -> SmplSequence:
-    """A world sequence (built-in skeleton: pelvis = transl) in the headset body frame of each frame:
-    ``p' = Rc^T (p - c)``, i.e. ``frames.sequence_to_frame`` with a different map per frame."""
-    Rt = np.swapaxes(np_quat_xyzw_to_mat(np.asarray(cam_quat, np.float64)), -1, -2)  # (T, 3, 3)
-    go = np_mat_to_aa(Rt @ np_aa_to_mat(seq.global_orient.astype(np.float64)))
-    tr = np.einsum("tij,tj->ti", Rt, seq.transl.astype(np.float64) - np.asarray(cam_pos, np.float64))
-    return SmplSequence(go, seq.body_pose.copy(), tr, seq.betas.copy(), seq.gender, seq.model)
 
 
 def cdr_stamp_ns(raw: bytes) -> int:
@@ -174,9 +69,7 @@ class HeadsetDriver(Node):
 
         self.pub_gt = self.create_publisher(SmplParams, GROUND_TRUTH_TOPIC, GROUND_TRUTH_QOS)
         self.pub_igt = self.create_publisher(SmplParams, INTERACTEE_TRUTH_TOPIC, GROUND_TRUTH_QOS)
-        pts = source.scene_points
-        pick = np.random.default_rng(0).choice(len(pts), min(RENDER_POINTS, len(pts)), replace=False)
-        self._render_points = pts[pick]
+        self.camera = HeadsetCamera(source)
         self.sent: list[int] = []  # stamps, in order
         self.late_ticks = 0  # ticks that had to publish more than one frame
         self._timer = None
@@ -216,8 +109,7 @@ class HeadsetDriver(Node):
         self.pub_pose.publish(PoseStamped(header=world, pose=cv.pose_to_msg(s.camera_pos[i], s.camera_quat[i])))
         self.pub_gt.publish(cv.smpl_to_msg(s.wearer, i, world))
         self.pub_igt.publish(cv.smpl_to_msg(s.interactee_true, i, world))
-        img = render_image(self._render_points, s.camera_pos[i], s.camera_quat[i],
-                           bright=s.interactee_true_joints[i])  # fmt: skip
+        img = self.camera.image(i)
         msg = Image(header=cv.make_header(stamp, "headset_optical"), height=img.shape[0], width=img.shape[1],
                     encoding="mono8", is_bigendian=0, step=img.shape[1])  # fmt: skip
         msg.data = img.tobytes()
@@ -231,8 +123,7 @@ class InteracteeEstimatorSim(Node):
     def __init__(self, source: SyntheticSource, clock: FrameClock, frame: str = "headset", body_id: str = "person_1",
                  name: str = "seeme_demo_interactee"):  # fmt: skip
         super().__init__(name, start_parameter_services=False)
-        if frame not in INTERACTEE_FRAMES:
-            raise ValueError(f"interactee frame must be one of {INTERACTEE_FRAMES}, got {frame!r}")
+        self.model = InteracteeEstimatorModel(source, frame)
         from seeme_msgs.msg import InteracteeBody
 
         self._cls = InteracteeBody
@@ -242,23 +133,21 @@ class InteracteeEstimatorSim(Node):
         self.body_id = body_id
         self.published = 0
         self.dropped = 0  # images answered with nothing (tracking lost / out of view)
-        self._seq = source.interactee if frame == "world" else to_headset(source.interactee, source.camera_pos,
-                                                                          source.camera_quat)  # fmt: skip
         self.pub = self.create_publisher(InteracteeBody, "/interactee/body", qos.INTERACTEE)
         self.create_subscription(Image, "/headset/image", self._on_image, qos.IMAGE_CLOCK)  # lose no frame
 
     def _on_image(self, msg: Image) -> None:
         stamp = cv.stamp_to_ns(msg.header.stamp)
         i = self.clock.index(stamp)
-        s = self.source
-        if not 0 <= i < len(s.interactee_valid):
+        if not self.model.in_range(i):
             return
-        if not s.interactee_valid[i]:
+        seq = self.model.report(i)
+        if seq is None:
             self.dropped += 1
             return
         out = self._cls(body_id=self.body_id, confidence=0.9)
         out.header = cv.make_header(stamp, self.frame)
-        out.smpl = cv.smpl_to_msg(self._seq, i, out.header)
+        out.smpl = cv.smpl_to_msg(seq, i, out.header)
         self.pub.publish(out)
         self.published += 1
 
