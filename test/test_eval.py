@@ -22,7 +22,8 @@ F = 16
 CMU = Path("/work/shared/data/cmu-interaction")
 
 
-def tiny_checkpoint(directory: Path, frames: int = F, interactee_offset: int = 0, seed: int = 0) -> Path:
+def tiny_checkpoint(directory: Path, frames: int = F, interactee_offset: int = 0, seed: int = 0,
+                    camera: bool = False) -> Path:
     """A real checkpoint (seeme_ros.model) with small layers and untrained weights."""
     from seeme_ros.model import ModelConfig, SeeMe
     from seeme_ros.model.checkpoint import save_checkpoint
@@ -33,7 +34,8 @@ def tiny_checkpoint(directory: Path, frames: int = F, interactee_offset: int = 0
 
     torch.manual_seed(seed)
     cfg = ModelConfig(
-        window=WindowConfig(frames=frames, fps=30.0, scene_points=64, interactee_offset=interactee_offset),
+        window=WindowConfig(frames=frames, fps=30.0, scene_points=64, interactee_offset=interactee_offset,
+                            use_camera_trajectory=camera),
         vae=VAEConfig(latent_dim=32, d_model=32, layers=1, heads=2, ff_dim=64, dropout=0.0),
         denoiser=DenoiserConfig(d_model=32, layers=1, heads=2, ff_dim=64, dropout=0.0),
         scene_encoder=SceneEncoderConfig(hidden=(16, 32)),
@@ -107,6 +109,35 @@ def test_settings_switch_the_conditions_and_future_needs_an_offset_model(estimat
     f = res.results["settings"]["future"]
     assert f["available"] and f["windows"] == 6 and f["checkpoint"] == fut.checkpoint_id
     assert f["interactee_used_fraction"] == 1.0  # the replay looks ahead by the offset, so the future frames exist
+
+
+def test_uncond_drops_the_headset_trajectory_as_in_training_validation():
+    """One conditions table (conditions.py) for seeme-eval and training validation: 'uncond' nulls the interactee, the
+    scene and, for a checkpoint trained with it (the shipped camera checkpoint), the headset trajectory; the switch
+    reaches the model (an untrained model's zero-initialised output ignores every condition, so a trained one)."""
+    from seeme_ros.conditions import CONDITIONS
+    from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT
+    from seeme_ros.model.estimator import Estimator
+
+    cam = Estimator.from_checkpoint(DEFAULT_CHECKPOINT.parent / "camera")
+    n = cam.window_cfg.frames
+    inp = ei.from_episode(short_episode(0, frames=n), interactee="clean")
+    opts = runner.EvalOptions(steps=2)
+    s = runner.evaluate(cam, [inp], ("full", "uncond"), opts).results["settings"]
+    assert s["full"]["conditions"] == {"interactee": True, "scene": True, "camera_trajectory": True}
+    assert s["uncond"]["conditions"] == {"interactee": False, "scene": False, "camera_trajectory": False}
+    assert CONDITIONS["uncond"].estimate_kwargs() == {"use_interactee": False, "use_scene": False, "use_camera": False}
+    recs, _ = runner.score_sequence(cam, inp, "uncond", opts)
+    gj, gr = sequence_joints(inp.gt)
+    by_camera = {}
+    for use_camera in (True, False):
+        cfg = StreamConfig(stride=n, num_inference_steps=2, use_interactee=False, use_scene=False,
+                           use_camera=use_camera)  # fmt: skip
+        est, _ = runner.replay(cam, inp, cfg.validate())
+        by_camera[use_camera] = window_metrics(np.stack([f.joints for f in est]), gj[:n],
+                                               np.stack([f.joint_rots[0] for f in est]), gr[:n, 0], 30.0)
+    assert by_camera[True]["mpjpe_mm"] != pytest.approx(by_camera[False]["mpjpe_mm"], rel=1e-3)
+    assert recs[0].metrics == pytest.approx(by_camera[False], rel=1e-6)
 
 
 def test_best_of_k_is_the_per_window_oracle(estimator):

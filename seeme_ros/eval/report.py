@@ -1,4 +1,5 @@
-"""Evaluation output: the console tables, the Markdown report and its PNG plots (matplotlib, Agg backend)."""
+"""seeme-eval output: the console tables, the Markdown report and its PNG plots (matplotlib, Agg backend). The demo
+session's figures are ``session_figures.py``."""
 
 from __future__ import annotations
 
