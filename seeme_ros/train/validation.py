@@ -107,13 +107,15 @@ def evaluate_windowset(
     train_windows=None,
     max_windows: int | None = 300,
     num_samples: int = 1,
-    steps: int = 20,
+    steps: int = 0,
     guidance: float = 1.0,
     seed: int = 0,
     breakdown: bool = False,
 ) -> dict[str, dict[str, float]]:
     """{setting or baseline: mean metrics (+ "count")}. The wearer's ground-truth betas are given to FK, as in the
-    paper. `baselines` may hold "mean_pose" (needs `train_windows`, a WindowSet of the training split)."""
+    paper. `baselines` may hold "mean_pose" (needs `train_windows`, a WindowSet of the training split). `steps`: DDIM
+    steps, 0 for the checkpoint's own (``diffusion.sample_steps``)."""
+    steps = steps or estimator.cfg.diffusion.sample_steps
     fps = estimator.window_cfg.fps
     accs = {name: MetricAccumulator() for name in (*settings, *baselines)}
     mean_pose = None
