@@ -1,4 +1,5 @@
-"""Body package: SMPL parameters, skeleton, rotations, forward kinematics, the smplx adapter and rigid frames."""
+"""Body package: SMPL parameters, skeleton, rotations, the kinematic chain, forward kinematics, the smplx adapter
+and rigid frames."""
 
 from seeme_ros.body.fk import BuiltinSkeleton, load_body_model, sequence_joints
 from seeme_ros.body.params import SmplSequence

@@ -147,7 +147,7 @@ class InteracteeEstimatorSim(Node):
             return
         out = self._cls(body_id=self.body_id, confidence=0.9)
         out.header = cv.make_header(stamp, self.frame)
-        out.smpl = cv.smpl_to_msg(seq, i, out.header)
+        out.smpl = cv.smpl_to_msg(seq, 0, out.header)
         self.pub.publish(out)
         self.published += 1
 

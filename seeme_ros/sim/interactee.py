@@ -38,5 +38,5 @@ class InteracteeEstimatorModel:
         return 0 <= i < len(self.source.interactee_valid)
 
     def report(self, i: int) -> SmplSequence | None:
-        """Frame i's estimate (all T frames of ``seq`` index the same way), or None when tracking is lost."""
-        return self.seq if self.source.interactee_valid[i] else None
+        """Frame i's estimate (1 frame, in ``frame``), or None when tracking is lost."""
+        return self.seq[i] if self.source.interactee_valid[i] else None
