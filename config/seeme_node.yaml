@@ -15,6 +15,7 @@
     seed: 0
     use_scene: true
     use_interactee: true
+    use_camera: true            # the headset trajectory, for checkpoints trained with it
     scene_points: 0             # 0 = the checkpoint's
     scene_crop_radius: 0.0      # metres; 0 = the checkpoint's
     scene_downsample_points: 50000

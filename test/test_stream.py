@@ -351,10 +351,14 @@ def test_worker_newest_wins_and_still_covers_every_frame(estimator):
             got.extend(r.frames)
 
     w = StreamWorker(s, estimator, on_result)
+    half = estimator.window_cfg.frames // 2
     try:
         for job in feed(s, 60):
             w.submit(job)
             time.sleep(0.002)
+            # faster than the worker, but never a whole window behind it (then frames would be dropped, and counted)
+            while not w.idle() and job.indices[-1] - max([f.index for f in got], default=job.indices[0]) >= half:
+                time.sleep(0.001)
         assert w.wait_idle(60)
     finally:
         w.stop()
@@ -446,7 +450,7 @@ def test_stream_uses_the_governors_level(estimator):
     for i in range(16 + 150):  # every window is over the (tiny) budget: the governor walks down the whole ladder
         for job in feed(s, 1, start=i):
             triggers.append(job.indices[-1])
-            s.run(job, estimator)
+            s.observe(job, s.run(job, estimator))  # as StreamWorker does (offline runs never degrade)
     g = s.governor
     assert g.index == len(g.levels) - 1 and str(g.level) == "K=1 steps=1 stride=8" and s.stride == 8
     assert np.diff(triggers)[-2:].tolist() == [8, 8] and np.diff(triggers)[0] == 1  # the stride followed it

@@ -125,6 +125,11 @@ class LiveSettings:
     use_interactee: bool = _spec(
         "use_interactee", "Condition on /interactee/body when a fresh body is available.", True
     )
+    use_camera: bool = _spec(
+        "use_camera",
+        "Condition on the headset trajectory (/headset/pose over the window), for checkpoints trained with it.",
+        True,
+    )
     scene_points: int = _spec(
         "scene_points", "Scene points per window; 0 = the checkpoint's.", False, int_range=(0, 1_000_000)
     )

@@ -185,6 +185,14 @@ class WindowStream:
         g = self.governor
         return g.level.stride if g is not None and g.index > 0 else self.cfg.stride
 
+    def observe(self, job: WindowJob, result: WindowResult) -> bool:
+        """A live window's time, for the governor (``StreamWorker`` calls it; offline callers of ``run`` never
+        degrade). True when the sampling level changed."""
+        if self.governor is None or result.stale:
+            return False
+        period = float(np.median(np.diff(job.stamps_ns))) / NS if len(job.stamps_ns) > 1 else 1 / self.window_cfg.fps
+        return self.governor.observe(result.total_ms / 1e3, period)
+
     def _level(self, estimator) -> governor.Level:
         """The sampling level of the next window; the governor follows runtime changes of K and the steps."""
         base = governor.Level(self.cfg.num_samples, worker.sample_steps(estimator, self.cfg), self.cfg.stride)
@@ -408,8 +416,6 @@ class WindowStream:
         last = out[-1] if todo and todo[-1] == F - 1 else frame(F - 1)
         vel = raw.transl[-1] - raw.transl[-2] if F > 1 else np.zeros(3, np.float32)
         total_ms = (time.perf_counter() - t_start) * 1e3
-        period = float(np.median(np.diff(job.stamps_ns))) / NS if F > 1 else 1.0 / self.window_cfg.fps
-        self.governor.observe(total_ms / 1e3, period)
         return WindowResult(out, job.window_index, inference_ms, total_ms, used_inter, bool(est.used_scene), bid,
                             pose_mode, warm is not None, 0, committed=False,
                             _commit=(job.epoch, job.indices, world, last, vel))  # fmt: skip

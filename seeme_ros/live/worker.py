@@ -35,6 +35,7 @@ def estimate(estimator, win, settings: LiveSettings, warm_start=None, level=None
         seed=settings.seed,
         warm_start=warm_start,
         warm_strength=settings.warm_strength,
+        use_camera=settings.use_camera,
     )
 
 
@@ -106,6 +107,7 @@ class StreamWorker:
                 self._busy = True
             try:
                 result = self.stream.compute(job, self.estimator)
+                self.stream.observe(job, result)  # graceful degradation (live only)
                 with self.stream.output_lock:  # from the ledger's record to the last frame published: in order
                     result = self.stream.commit(result)
                     self.on_result(result)
