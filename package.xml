@@ -27,7 +27,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
-  <!-- Not in rosdep: torch==2.13.0, roma, smplx, chumpy-fixed, diffusers, safetensors, open3d, rosbags, tensorboard.
+  <!-- Not in rosdep: torch==2.13.0, roma, smplx, chumpy-fixed, diffusers, safetensors, open3d, rosbags, mcap, tensorboard.
        Install them with pip from requirements.txt (see README, "Building on a full ROS 2 install"). -->
 
   <test_depend>python3-pytest</test_depend>

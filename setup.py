@@ -38,6 +38,7 @@ setup(
             "seeme-convert = seeme_ros.cli.convert:main",
             "seeme-replay = seeme_ros.cli.replay:main",
             "seeme-record = seeme_ros.cli.record:main",
+            "seeme-bag = seeme_ros.cli.bag:main",
             "seeme-demo = seeme_ros.cli.demo:main",
             "seeme-bench = seeme_ros.cli.bench:main",
         ],

@@ -75,6 +75,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="torch CPU threads (default 1: per-window tensors are small, extra threads only contend)")
     p.add_argument("--clock", default="auto", choices=("auto", "image", "pose"),
                    help="bags: headset frames from /headset/image (auto: when present) or /headset/pose")
+    p.add_argument("--salvage", action="store_true",
+                   help="bags: read what is readable from a damaged bag (no metadata.yaml, truncated MCAP)")
     p.add_argument("--smpl-model", help="EgoBody: your SMPL model (.pkl or folder) for exact pelvis offsets")
     p.add_argument("--scene-points", type=int, default=20000, help="EgoBody: points sampled on the scene mesh")
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
@@ -105,13 +107,14 @@ def load_inputs(args, body_model=None) -> tuple[list, str, list[str]]:
 
         seqs = []
         for path in args.bag:
-            inp, summary = read_eval_bag(path, clock=args.clock, body_model=body_model)
+            inp, summary = read_eval_bag(path, clock=args.clock, body_model=body_model, salvage=args.salvage)
             seqs.append(inp)
             gap = summary.frames_without_ground_truth
             notes.append(f"bag {path}: {summary.frames} frames ({summary.clock}), {summary.poses} poses, "
                          f"{summary.interactee_samples} interactee samples, {summary.ground_truth} ground-truth "
                          f"messages, {gap} frames without ground truth"
-                         + (f", rejected {summary.rejected}" if summary.rejected else ""))  # fmt: skip
+                         + (f", rejected {summary.rejected}" if summary.rejected else "")
+                         + (f"; salvaged {summary.salvaged}" if summary.salvaged else ""))  # fmt: skip
         return seqs, f"bag x{len(seqs)}", notes
     if args.synthetic:
         from seeme_ros.data import synthetic

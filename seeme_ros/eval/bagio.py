@@ -11,9 +11,10 @@ Topics (frames are REP 103 world frames unless noted):
 | /wearer/ground_truth | seeme_msgs/SmplParams | the wearer's body, one per headset frame |
 | /interactee/ground_truth | seeme_msgs/SmplParams | optional: the true interactee, for the distance / gaze breakdowns |
 
-Writing uses rosbags' Jazzy typestore (no rclpy); reading parses every message with ``ros.conversions`` (the node's
-own parsers: ``pose_from_msg``, ``smpl_from_msg``, ``cloud_to_xyz``), so a bag written from an ``EvalInputs`` reads
-back bit-identical.
+No ROS package is needed: writing uses rosbags' Jazzy typestore, reading deserialises with it and parses every message
+with the node's own validating parsers (``data/msgparse.py``: ``pose_from_msg``, ``smpl_from_msg``, ``cloud_to_xyz``),
+so a bag written from an ``EvalInputs`` reads back bit-identical. A damaged bag raises ``bags.BagError`` (one line,
+with the way out); ``salvage=True`` reads what is readable.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 
 from seeme_ros.body import frames
 from seeme_ros.body.params import SmplSequence
+from seeme_ros.data import msgparse as mp
 from seeme_ros.data.bags import BagReader, BagWriter, typestore
 from seeme_ros.eval.inputs import BODY_ID, EvalInputs, match_stamps
 
@@ -152,24 +154,25 @@ class BagSummary:
     ground_truth: int
     frames_without_ground_truth: int
     rejected: dict[str, int] = field(default_factory=dict)  # message kind -> count that failed to parse
+    salvaged: str = ""  # a damaged bag read with salvage=True: what was recovered
 
 
-def read_eval_bag(path, clock: str = "auto", body_model=None) -> tuple[EvalInputs, BagSummary]:
+def read_eval_bag(path, clock: str = "auto", body_model=None, salvage: bool = False) -> tuple[EvalInputs, BagSummary]:
     """Parse an evaluation bag into ``EvalInputs``.
 
     clock: the topic whose stamps are the headset frames: "auto" (/headset/image when the bag has it, else
     /headset/pose), "image" or "pose". The world frame is the frame_id of /headset/pose. Ground truth is matched to
-    frames by stamp (within a quarter frame). Raises ``BagInputError`` when /wearer/ground_truth is missing.
+    frames by stamp (within a quarter frame). Raises ``BagInputError`` when /wearer/ground_truth is missing and
+    ``bags.BagError`` for a damaged bag; ``salvage``: read a damaged bag's readable part (``BagSummary.salvaged``).
     """
-    from seeme_ros.ros import conversions as cv
-
     path = Path(path)
     rejected: dict[str, int] = {}
 
     def reject(kind: str) -> None:
         rejected[kind] = rejected.get(kind, 0) + 1
 
-    with BagReader(path) as r:
+    with BagReader(path, salvage=salvage) as r:
+        salvaged = r.salvaged.summary() if r.salvaged is not None else ""
         topics = r.topics()
         if GROUND_TRUTH not in topics:
             raise BagInputError(
@@ -192,23 +195,23 @@ def read_eval_bag(path, clock: str = "auto", body_model=None) -> tuple[EvalInput
         scene = None
         wanted = [t for t in (POSE, INTERACTEE, SCENE, IMAGE, GROUND_TRUTH, INTERACTEE_GT) if t in topics]
         for bm in r.messages(wanted):
-            msg = r.deserialize(bm)
             try:
-                stamp = cv.stamp_to_ns(msg.header.stamp)
+                msg = r.deserialize(bm)
+                stamp = mp.stamp_to_ns(msg.header.stamp)
                 if bm.topic == POSE:
                     world = msg.header.frame_id if world is None else world
                     if msg.header.frame_id != world:
                         raise ValueError("pose frame changed")
-                    p, q = cv.pose_from_msg(msg.pose)
+                    p, q = mp.pose_from_msg(msg.pose)
                     pose_ns.append(stamp)
                     pose_p.append(p)
                     pose_q.append(q)
                 elif bm.topic == IMAGE:
                     frames_ns.append(stamp)
                 elif bm.topic == SCENE:
-                    scene = cv.cloud_to_xyz(msg)
+                    scene = mp.cloud_to_xyz(msg)
                 elif bm.topic == INTERACTEE:
-                    seq = cv.smpl_from_msg(msg.smpl)
+                    seq = mp.smpl_from_msg(msg.smpl)
                     fid = msg.header.frame_id
                     if fid.endswith("_optical"):
                         seq = frames.sequence_to_frame(seq, frames.R_BODY_FROM_OPTICAL, np.zeros(3), body_model)
@@ -217,10 +220,10 @@ def read_eval_bag(path, clock: str = "auto", body_model=None) -> tuple[EvalInput
                     inter_cam.append(fid != (world or WORLD))
                 elif bm.topic == GROUND_TRUTH:
                     gt_ns.append(stamp)
-                    gt_seqs.append(cv.smpl_from_msg(msg))
+                    gt_seqs.append(mp.smpl_from_msg(msg))
                 elif bm.topic == INTERACTEE_GT:
                     igt_ns.append(stamp)
-                    igt_seqs.append(cv.smpl_from_msg(msg))
+                    igt_seqs.append(mp.smpl_from_msg(msg))
             except ValueError:
                 reject(bm.topic)
     if clock == "pose":
@@ -256,7 +259,10 @@ def read_eval_bag(path, clock: str = "auto", body_model=None) -> tuple[EvalInput
     summary = BagSummary(
         path=str(path), frames=int(f_ns.size), clock=clock_topic, poses=len(pose_ns), interactee_samples=len(inter_ns),
         ground_truth=len(gt_ns), frames_without_ground_truth=int((matched < 0).sum()), rejected=rejected,
+        salvaged=salvaged,
     )  # fmt: skip
+    if salvaged:
+        inputs.notes.append(f"salvaged from a damaged bag: {salvaged}")
     if rejected:
         inputs.notes.append("rejected messages: " + ", ".join(f"{k} {v}" for k, v in sorted(rejected.items())))
     return inputs, summary

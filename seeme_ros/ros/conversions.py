@@ -1,5 +1,8 @@
 """Messages <-> numpy at the edge of the node. Every parser validates and raises ``ValueError`` with a reason.
 
+The parsers (``stamp_to_ns``, ``smpl_from_msg``, ``pose_from_msg``, ``cloud_to_xyz``) are ROS-free and live in
+``data/msgparse.py``, where offline bag reading uses them too; this module re-exports them and builds the messages.
+
 Times are integer nanoseconds (``int``) inside the package; ``builtin_interfaces/Time`` only at this edge.
 """
 
@@ -11,22 +14,22 @@ from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from seeme_ros.body.params import NUM_BETAS, NUM_BODY_JOINTS, SmplSequence
+from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.rotations import np_mat_to_quat_xyzw
 from seeme_ros.body.skeleton import JOINT_NAMES
 
-KNOWN_MODELS = ("smpl", "smplh", "smplx")
-KNOWN_GENDERS = ("neutral", "female", "male")
-# SMPL-H and SMPL-X carry 21 body joints (their hands are separate); the first 21 match SMPL's joints 1..21.
-_BODY_POSE_LEN = {"smpl": (NUM_BODY_JOINTS * 3,), "smplh": (63, 69), "smplx": (63, 69)}
-MAX_BETAS = 300
-
+# The input parsers are ROS-free (offline bag reading uses them too); the node gets them from here.
+from seeme_ros.data.msgparse import (  # noqa: F401
+    KNOWN_GENDERS,
+    KNOWN_MODELS,
+    MAX_BETAS,
+    cloud_to_xyz,
+    pose_from_msg,
+    smpl_from_msg,
+    stamp_to_ns,
+)
 
 # --- time -------------------------------------------------------------------------------------------------------
-
-
-def stamp_to_ns(stamp: Time) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def ns_to_stamp(ns: int) -> Time:
@@ -39,42 +42,6 @@ def make_header(stamp_ns: int, frame_id: str) -> Header:
 
 
 # --- SMPL ---------------------------------------------------------------------------------------------------------
-
-
-def smpl_from_msg(msg) -> SmplSequence:
-    """``seeme_msgs/SmplParams`` -> one-frame ``SmplSequence`` (SMPL layout, frame of ``msg.header.frame_id``).
-
-    Accepts model "smpl" (69 body-pose values) and "smplh"/"smplx" (63 values: the 21 shared body joints; the two SMPL
-    hand joints are set to identity). Betas: up to 300 values, the first 10 are kept, missing ones are zero. An empty
-    gender means neutral. Raises ValueError for anything else or for non-finite values.
-    """
-    model = (msg.model or "smpl").lower()
-    if model not in KNOWN_MODELS:
-        raise ValueError(f"unknown body model {msg.model!r} (expected one of {', '.join(KNOWN_MODELS)})")
-    gender = (msg.gender or "neutral").lower()
-    if gender not in KNOWN_GENDERS:
-        raise ValueError(f"unknown gender {msg.gender!r} (expected one of {', '.join(KNOWN_GENDERS)})")
-    body_pose = np.asarray(msg.body_pose, np.float32).reshape(-1)
-    if body_pose.size not in _BODY_POSE_LEN[model]:
-        allowed = " or ".join(map(str, _BODY_POSE_LEN[model]))
-        raise ValueError(f"body_pose has {body_pose.size} values, expected {allowed} for model {model!r}")
-    if body_pose.size == 63:
-        body_pose = np.concatenate([body_pose, np.zeros(6, np.float32)])
-    betas_in = np.asarray(msg.betas, np.float32).reshape(-1)
-    if betas_in.size > MAX_BETAS:
-        raise ValueError(f"betas has {betas_in.size} values (at most {MAX_BETAS})")
-    betas = np.zeros(NUM_BETAS, np.float32)
-    n = min(NUM_BETAS, betas_in.size)
-    betas[:n] = betas_in[:n]
-    go = np.asarray(msg.global_orient, np.float32).reshape(-1)
-    tr = np.asarray(msg.transl, np.float32).reshape(-1)
-    for name, arr in (("global_orient", go), ("body_pose", body_pose), ("transl", tr), ("betas", betas_in)):
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} has non-finite values")
-    if np.max(np.abs(tr)) > 1e4:
-        raise ValueError(f"transl {tr.tolist()} is more than 10 km from the frame origin")
-    seq = SmplSequence(go[None], body_pose.reshape(1, NUM_BODY_JOINTS, 3), tr[None], betas, gender, "smpl")
-    return seq.validate()
 
 
 def smpl_to_msg(seq: SmplSequence, index: int, header: Header, msg_cls=None):
@@ -95,18 +62,6 @@ def smpl_to_msg(seq: SmplSequence, index: int, header: Header, msg_cls=None):
 # --- poses --------------------------------------------------------------------------------------------------------
 
 
-def pose_from_msg(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
-    """``geometry_msgs/Pose`` -> position (3,) float64, unit quaternion (4,) xyzw. Rejects non-finite / zero quats."""
-    p = np.array([pose.position.x, pose.position.y, pose.position.z], np.float64)
-    q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], np.float64)
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
-        raise ValueError("pose has non-finite values")
-    n = float(np.linalg.norm(q))
-    if abs(n - 1.0) > 0.1:
-        raise ValueError(f"orientation quaternion has norm {n:.3f}, expected 1")
-    return p, q / n
-
-
 def pose_to_msg(position, quat_xyzw) -> Pose:
     p = np.asarray(position, np.float64)
     q = np.asarray(quat_xyzw, np.float64)
@@ -117,62 +72,6 @@ def pose_to_msg(position, quat_xyzw) -> Pose:
 
 
 # --- point clouds -------------------------------------------------------------------------------------------------
-
-_PF = PointField
-_DTYPES = {
-    _PF.INT8: "i1", _PF.UINT8: "u1", _PF.INT16: "i2", _PF.UINT16: "u2",
-    _PF.INT32: "i4", _PF.UINT32: "u4", _PF.FLOAT32: "f4", _PF.FLOAT64: "f8",
-}  # fmt: skip
-
-
-def cloud_to_xyz(msg: PointCloud2, max_points: int = 5_000_000) -> np.ndarray:
-    """``sensor_msgs/PointCloud2`` -> (N, 3) float32 of its finite x, y, z (structured numpy view of the buffer).
-
-    Raises ValueError when x/y/z are missing, the layout is inconsistent, the cloud has more than ``max_points``
-    points or no finite point.
-    """
-    n = int(msg.width) * int(msg.height)
-    if n == 0:
-        raise ValueError("point cloud is empty")
-    if n > max_points:
-        raise ValueError(f"point cloud has {n} points (more than {max_points})")
-    fields = {f.name: f for f in msg.fields}
-    missing = [c for c in "xyz" if c not in fields]
-    if missing:
-        raise ValueError(f"point cloud lacks field(s) {', '.join(missing)} (has: {', '.join(fields) or 'none'})")
-    endian = ">" if msg.is_bigendian else "<"
-    names, formats, offsets = [], [], []
-    for c in "xyz":
-        f = fields[c]
-        if f.datatype not in _DTYPES:
-            raise ValueError(f"point field {c!r} has unknown datatype {f.datatype}")
-        if f.count != 1:
-            raise ValueError(f"point field {c!r} has count {f.count}, expected 1")
-        names.append(c)
-        formats.append(endian + _DTYPES[f.datatype])
-        offsets.append(int(f.offset))
-    step = int(msg.point_step)
-    itemsize = max(o + np.dtype(fm).itemsize for o, fm in zip(offsets, formats, strict=True))
-    if step < itemsize:
-        raise ValueError(f"point_step {step} is smaller than the x/y/z layout ({itemsize} bytes)")
-    row_step = int(msg.row_step)
-    if row_step < step * int(msg.width):
-        raise ValueError(f"row_step {row_step} < point_step * width ({step * int(msg.width)})")
-    buf = msg.data  # bytes or array.array('B'): both expose the buffer protocol
-    if len(buf) < row_step * int(msg.height):
-        raise ValueError(f"point cloud data has {len(buf)} bytes, expected {row_step * int(msg.height)}")
-    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
-    if row_step == step * int(msg.width):
-        pts = np.frombuffer(buf, dtype=dtype, count=n)
-    else:  # padded rows: drop the padding first
-        raw = np.frombuffer(buf, np.uint8, count=row_step * int(msg.height)).reshape(int(msg.height), row_step)
-        pts = np.frombuffer(np.ascontiguousarray(raw[:, : step * int(msg.width)]).tobytes(), dtype=dtype, count=n)
-    xyz = np.stack([pts["x"], pts["y"], pts["z"]], axis=-1).astype(np.float32)
-    xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
-    if xyz.shape[0] == 0:
-        raise ValueError("point cloud has no finite point")
-    return xyz
-
 
 def xyz_to_cloud(points, header: Header) -> PointCloud2:
     """(N, 3) -> dense unordered ``sensor_msgs/PointCloud2`` with float32 x, y, z."""

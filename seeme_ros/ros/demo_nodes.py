@@ -237,7 +237,7 @@ class Observer(Node):
         super().__init__(name, start_parameter_services=False)
         from seeme_msgs.msg import InteracteeBody, SmplParams, WearerEstimate
 
-        from seeme_ros.cli.replay import msg_class
+        from seeme_ros.ros.playback import msg_class
 
         self.writer = writer
         self.node_name = node_name
