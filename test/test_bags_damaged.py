@@ -293,14 +293,21 @@ def test_record_interrupted_during_start_up_exits_cleanly(tmp_path):
                            env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     outcomes = []
     try:
+        # None: 3 s after "recording to" (discovery done, messages recorded)
         for i, (delay, sig) in enumerate([(0.15, signal.SIGINT), (0.3, signal.SIGINT), (0.3, signal.SIGTERM),
-                                          (0.6, signal.SIGINT), (1.0, signal.SIGINT), (2.5, signal.SIGINT)]):  # fmt: skip
+                                          (0.6, signal.SIGINT), (1.0, signal.SIGINT), (None, signal.SIGINT)]):  # fmt: skip
             out = tmp_path / f"rec{i}"
             rec = subprocess.Popen([sys.executable, "-m", "seeme_ros.cli.record", str(out)], env=dict(os.environ),
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
-            time.sleep(delay)
+            head = []
+            if delay is None:
+                head = wait_for_line(rec, "recording to")
+                time.sleep(3.0)
+            else:
+                time.sleep(delay)
             rec.send_signal(sig)
             text, _ = rec.communicate(timeout=30)
+            text = "".join(head) + text
             assert rec.returncode == 0 and "Traceback" not in text and "KeyboardInterrupt" not in text, text
             if out.exists():
                 assert "wrote" in text, text
@@ -313,4 +320,4 @@ def test_record_interrupted_during_start_up_exits_cleanly(tmp_path):
     finally:
         pub.terminate()
         pub.wait(20)
-    assert outcomes[-1] is not None and outcomes[-1] > 0, outcomes  # 2.5 s in, it had recorded: a valid bag
+    assert outcomes[-1] is not None and outcomes[-1] > 0, outcomes  # it had recorded: a valid bag
