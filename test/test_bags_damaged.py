@@ -113,10 +113,10 @@ def test_flush_is_what_survives_a_kill(tmp_path, storage):
 # --- the recorder killed for real ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("storage", STORAGES)
-def test_sigkilled_recording_is_rebuilt_and_evaluates_like_its_source(tmp_path, ckpt, storage, capsys):  # noqa: F811
-    src = _eval_bag(tmp_path / "src", storage)
-    rec = subprocess.Popen([sys.executable, "-m", "seeme_ros.cli.record", str(tmp_path / "rec"), "--storage", storage,
+def _record_replay(tmp_path: Path, src: Path, storage: str, sig: int) -> Path:
+    """seeme-record (a process) records seeme-replay (another process) playing ``src``; then ``sig`` ends it."""
+    out = tmp_path / "rec"
+    rec = subprocess.Popen([sys.executable, "-m", "seeme_ros.cli.record", str(out), "--storage", storage,
                             "--flush-interval", "0.2", "--topics", *sorted(_contents(src))], env=dict(os.environ),
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
     try:
@@ -125,10 +125,26 @@ def test_sigkilled_recording_is_rebuilt_and_evaluates_like_its_source(tmp_path, 
         assert play.returncode == 0, play.stdout + play.stderr
         time.sleep(1.0)  # past the next flush
     finally:
-        rec.send_signal(signal.SIGKILL)
-        rec.wait(10)
-    assert rec.returncode == -signal.SIGKILL
-    killed = tmp_path / "rec"
+        rec.send_signal(sig)
+        text, _ = rec.communicate(timeout=20)
+    assert rec.returncode == (-signal.SIGKILL if sig == signal.SIGKILL else 0), text
+    assert "Traceback" not in text, text
+    return out
+
+
+@pytest.mark.parametrize("storage,sig", [pytest.param("mcap", signal.SIGTERM, id="mcap-SIGTERM"),
+                                         pytest.param("sqlite3", signal.SIGINT, id="sqlite3-SIGINT")])  # fmt: skip
+def test_sigint_and_sigterm_recordings_are_complete_and_lossless(tmp_path, storage, sig):
+    src = _eval_bag(tmp_path / "src", storage)
+    out = _record_replay(tmp_path, src, storage, sig)
+    assert bags.diagnose(out) is None
+    assert _contents(out) == _contents(src)
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_sigkilled_recording_is_rebuilt_and_evaluates_like_its_source(tmp_path, ckpt, storage, capsys):  # noqa: F811
+    src = _eval_bag(tmp_path / "src", storage)
+    killed = _record_replay(tmp_path, src, storage, signal.SIGKILL)
     assert not (killed / "metadata.yaml").exists()
     # the damaged bag: one line with the way out, from every tool
     replay = _run("seeme_ros.cli.replay", str(killed))
@@ -293,9 +309,10 @@ def test_record_interrupted_during_start_up_exits_cleanly(tmp_path):
                            env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     outcomes = []
     try:
-        # None: 3 s after "recording to" (discovery done, messages recorded)
-        for i, (delay, sig) in enumerate([(0.15, signal.SIGINT), (0.3, signal.SIGINT), (0.3, signal.SIGTERM),
-                                          (0.6, signal.SIGINT), (1.0, signal.SIGINT), (None, signal.SIGINT)]):  # fmt: skip
+        # seconds after start; None: 3 s after "recording to" (discovery done, messages recorded)
+        when = [(0.15, signal.SIGINT), (0.3, signal.SIGINT), (0.3, signal.SIGTERM), (0.6, signal.SIGINT),
+                (1.0, signal.SIGINT), (None, signal.SIGINT)]  # fmt: skip
+        for i, (delay, sig) in enumerate(when):
             out = tmp_path / f"rec{i}"
             rec = subprocess.Popen([sys.executable, "-m", "seeme_ros.cli.record", str(out)], env=dict(os.environ),
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
