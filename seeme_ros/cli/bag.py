@@ -22,6 +22,7 @@ def parse_args(argv=None):
     sub = p.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="topics, counts and span of a bag, or what is wrong with it")
     info.add_argument("bag", help="rosbag2 folder (or .mcap / .db3 file)")
+    info.add_argument("--salvage", action="store_true", help="show what a damaged bag still holds")
     re = sub.add_parser("reindex", help="rebuild a damaged bag folder from what it still holds")
     re.add_argument("bag", help="rosbag2 folder")
     re.add_argument("--force", action="store_true", help="rebuild even a bag that looks complete")
@@ -30,12 +31,10 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
-def info(path: str) -> int:
-    problem = bags.diagnose(path)
-    if problem is not None:
-        print(f"seeme-bag: {problem}", file=sys.stderr)
-        return 2
-    with bags.BagReader(path) as r:
+def info(path: str, salvage: bool = False) -> int:
+    with bags.BagReader(path, salvage=salvage) as r:
+        if r.salvaged is not None:
+            print(f"seeme-bag: {r.problem.split(';')[0]}; salvaged {r.salvaged.summary()}")
         topics = r.topics()
         span = (r.end_ns - r.start_ns) / 1e9 if topics and r.end_ns > r.start_ns else 0.0
         print(f"{path}: {bags.storage_of(path)}, {sum(t.count for t in topics.values())} messages, {span:.3f} s")
@@ -63,7 +62,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         if args.command == "info":
-            return info(args.bag)
+            return info(args.bag, args.salvage)
         return reindex(args.bag, args.force, args.delete_damaged)
     except bags.BagError as exc:
         print(f"seeme-bag: {exc}", file=sys.stderr)

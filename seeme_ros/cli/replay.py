@@ -16,7 +16,8 @@ import threading
 
 from seeme_ros.data.bags import BagError, BagReader
 
-# The demo's replay imports these from here; they live in ros/playback.py.
+# msg_class is re-exported for code that still imports it from here (it lives in ros/playback.py); drop it once no
+# branch does.
 from seeme_ros.ros.playback import UnknownMessageType, msg_class, play  # noqa: F401
 
 

@@ -215,7 +215,7 @@ def run_session(settings: SessionSettings, stop: threading.Event | None = None, 
                    "interactee_frame": settings.interactee_frame, "duration_s": total_s}  # fmt: skip
         else:
             mode = "bag"
-            from seeme_ros.cli.replay import play
+            from seeme_ros.ros.playback import play
 
             replayer = rclpy.create_node("seeme_demo_replay", start_parameter_services=False)
             nodes.append(replayer)
