@@ -176,7 +176,7 @@ class Recovered:
     def summary(self) -> str:
         parts = [f"{self.messages} messages on {len(self.counts)} topics from {Path(self.source).name}"]
         if self.stopped:
-            parts.append(f"read {self.bytes_read} of {self.bytes_total} bytes, then: {self.stopped}")
+            parts.append(f"read {self.bytes_read} of {self.bytes_total} bytes: {self.stopped}")
         if self.bad_chunks:
             parts.append(f"{self.bad_chunks} unreadable chunks skipped")
         if self.skipped:
@@ -229,11 +229,16 @@ def _mcap_records(f: Path, rec: Recovered) -> Iterator[tuple[int, _Topic, int | 
             except Exception as exc:  # noqa: BLE001 - a damaged file can fail in any way; what came before stands
                 if first:
                     raise BagError(f"{f}: not a readable MCAP file ({_one_line(exc, 100)})") from exc
-                rec.stopped = _one_line(exc, 100) if str(exc) else f"end of file inside a record ({type(exc).__name__})"
+                if rec.bytes_read == rec.bytes_total:
+                    rec.stopped = "the file ends after its last complete record, without a footer"
+                elif str(exc):
+                    rec.stopped = _one_line(exc, 100)
+                else:
+                    rec.stopped = f"the record at byte {rec.bytes_read} is cut short ({type(exc).__name__})"
                 break
             first = False
+            rec.bytes_read = fh.tell()  # the record is read whole (the reader consumed its padding)
             if isinstance(record, (DataEnd, Footer)):  # the summary section after it repeats what was read
-                rec.bytes_read = fh.tell()
                 break
             inner = [record]
             if isinstance(record, Chunk):
@@ -257,7 +262,6 @@ def _mcap_records(f: Path, rec: Recovered) -> Iterator[tuple[int, _Topic, int | 
                     yield r.id, topics[r.id], None, None
                 elif isinstance(r, Message) and r.channel_id in topics:
                     yield r.channel_id, topics[r.channel_id], int(r.log_time), bytes(r.data)
-            rec.bytes_read = fh.tell()
 
 
 def _sqlite_records(f: Path, rec: Recovered) -> Iterator[tuple[int, _Topic, int | None, bytes | None]]:
@@ -349,6 +353,9 @@ def reindex(path: str | Path, keep_original: bool = True) -> Recovered:
     try:
         built = tmp / p.name
         rec = recover(p, built)
+        if not rec.counts:
+            raise BagError(f"{p}: nothing to rebuild from, not one complete topic record ({rec.summary()}); "
+                           "the bag is left as it is")  # fmt: skip
         damaged = [files[0], *[x for x in (p / "metadata.yaml",) if x.exists()]]
         damaged += [x for x in p.iterdir() if x.name == files[0].name + "-journal"]
         for old in damaged:
