@@ -110,6 +110,30 @@ def test_flush_is_what_survives_a_kill(tmp_path, storage):
     assert "metadata.yaml" in names and any(n.endswith(".damaged") for n in names)
 
 
+def test_sqlite3_killed_mid_transaction_keeps_exactly_the_flushed_rows(tmp_path):
+    """Big uncommitted rows spill into the db file with a rollback journal beside it: the state a kill in the middle
+    of a transaction leaves. Salvage (on a copy: the bag's files are not touched) and reindex keep exactly the flushed
+    rows."""
+    blob = np.random.default_rng(1).integers(0, 256, 600_000, dtype=np.uint8).tobytes()
+    w = bags.BagWriter(tmp_path / "live", "sqlite3")
+    with w:
+        w.add_topic("/blob", "std_msgs/msg/String")
+        for i in range(3):
+            w.write("/blob", 10 + i, blob[i:])
+        w.flush()
+        for i in range(12):  # about 7 MB, past SQLite's 2 MB page cache
+            w.write("/blob", 100 + i, blob[: 1000 + i])
+        shutil.copytree(tmp_path / "live", tmp_path / "killed")
+    killed = tmp_path / "killed"
+    files = {p.name: p.read_bytes() for p in killed.iterdir()}
+    assert "live.db3-journal" in files, sorted(files)  # the state this test is about
+    with bags.BagReader(killed, salvage=True) as r:
+        assert [(m.timestamp_ns, m.rawdata) for m in r.messages()] == [(10 + i, blob[i:]) for i in range(3)]
+    assert {p.name: p.read_bytes() for p in killed.iterdir()} == files  # salvage worked on a copy
+    assert bags.reindex(killed).counts == {"/blob": 3}
+    assert [m.rawdata for m in _messages(killed)] == [blob[i:] for i in range(3)]
+
+
 # --- the recorder killed for real ---------------------------------------------------------------------------------
 
 

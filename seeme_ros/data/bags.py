@@ -264,22 +264,31 @@ def _mcap_records(f: Path, rec: Recovered) -> Iterator[tuple[int, _Topic, int | 
                     yield r.channel_id, topics[r.channel_id], int(r.log_time), bytes(r.data)
 
 
-def _sqlite_records(f: Path, rec: Recovered) -> Iterator[tuple[int, _Topic, int | None, bytes | None]]:
+def _sqlite_records(f: Path, rec: Recovered, read_only: bool) -> Iterator[tuple[int, _Topic, int | None, bytes | None]]:
     """The same for a sqlite3 file: its committed rows (a transaction a killed writer left open is rolled back)."""
     import sqlite3
 
     from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 
+    scratch = None
+    sidecars = [f.with_name(f.name + x) for x in ("-journal", "-wal") if f.with_name(f.name + x).exists()]
+    if sidecars and read_only:  # settle a copy, not the bag itself
+        scratch = tempfile.TemporaryDirectory(prefix="seeme-sqlite-")
+        for x in (f, *sidecars):
+            shutil.copy2(x, Path(scratch.name) / x.name)
+        f = Path(scratch.name) / f.name
     try:
         con = sqlite3.connect(f)
-        try:  # a read rolls back a hot journal; rosbags opens the file immutable and would not
-            con.execute("SELECT count(*) FROM sqlite_master").fetchone()
+        try:  # SQLite's own recovery: an ordinary open rolls back a hot journal and merges a WAL file on close;
+            con.execute("SELECT count(*) FROM sqlite_master").fetchone()  # rosbags opens immutable and does neither
         finally:
             con.close()
         reader = Sqlite3Reader(f)
         reader.open()
     except Exception as exc:  # noqa: BLE001
-        raise BagError(f"{f}: not a readable rosbag2 sqlite3 file ({_one_line(exc, 100)})") from exc
+        if scratch is not None:
+            scratch.cleanup()
+        raise BagError(f"{rec.source}: not a readable rosbag2 sqlite3 file ({_one_line(exc, 100)})") from exc
     rec.bytes_total = rec.bytes_read = f.stat().st_size
     try:
         topics = {}
@@ -292,11 +301,15 @@ def _sqlite_records(f: Path, rec: Recovered) -> Iterator[tuple[int, _Topic, int 
                 yield c.id, topics[c.id], int(ts), bytes(raw)
     finally:
         reader.close()
+        if scratch is not None:
+            scratch.cleanup()
 
 
-def recover(path: str | Path, dest: str | Path) -> Recovered:
+def recover(path: str | Path, dest: str | Path, read_only: bool = False) -> Recovered:
     """Write a complete bag at ``dest`` (must not exist; same storage) from everything readable in the damaged bag
-    ``path`` (a folder with one .mcap or .db3 file, or the file): complete MCAP chunks, committed sqlite3 rows."""
+    ``path`` (a folder with one .mcap or .db3 file, or the file): complete MCAP chunks, committed sqlite3 rows.
+    A sqlite3 file left with a hot journal or WAL file is settled first (SQLite's own recovery), on a copy when
+    ``read_only``."""
     files = storage_files(path)
     if len(files) != 1:
         raise BagError(f"{path}: expected one .mcap or .db3 file, found {len(files)}")
@@ -309,7 +322,7 @@ def recover(path: str | Path, dest: str | Path) -> Recovered:
     conns: dict[int, Connection | None] = {}
     ok = False
     try:
-        source = _mcap_records(f, rec) if storage == "mcap" else _sqlite_records(f, rec)
+        source = _mcap_records(f, rec) if storage == "mcap" else _sqlite_records(f, rec, read_only)
         for key, t, ts, raw in source:
             if key not in conns:
                 try:
@@ -413,7 +426,7 @@ class BagReader:
             self._tmp = tempfile.TemporaryDirectory(prefix="seeme-salvage-")
             source = Path(self._tmp.name) / (self.path.stem if self.path.is_file() else self.path.name)
             try:
-                self.salvaged = recover(self.path, source)
+                self.salvaged = recover(self.path, source, read_only=True)
             except BaseException:
                 self._cleanup()
                 raise
