@@ -118,6 +118,7 @@ def _main(args, stop: threading.Event) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+    from rosbags.rosbag2 import WriterError
 
     from seeme_ros.data.bags import BagWriter
 
@@ -131,8 +132,13 @@ def _main(args, stop: threading.Event) -> int:
         ex.add_node(node)
         if stop.is_set():
             return _interrupted(args.out)
-        writer = BagWriter(args.out, args.storage)
-        writer.__enter__()  # the bag exists from here on; the finally below closes it whatever happens
+        try:
+            opened = BagWriter(args.out, args.storage)
+            opened.__enter__()
+        except (OSError, WriterError) as exc:
+            print(f"seeme-record: cannot create {args.out}: {exc}", file=sys.stderr)
+            return 2
+        writer = opened  # the bag exists from here on; the finally below closes it whatever happens
         rec = Recorder(node, writer, args.topics)
         node.create_timer(0.2, rec.discover)
         rec.discover()
