@@ -327,22 +327,26 @@ def test_not_a_bag_empty_and_missing_folders_are_one_line_errors(tmp_path, ckpt,
 
 def test_record_interrupted_during_start_up_exits_cleanly(tmp_path):
     """SIGINT / SIGTERM at any moment of start-up (importing rclpy, init, node, bag creation, first discovery): exit
-    code 0, no traceback, and either no bag or a valid one. A looping publisher keeps topics on the graph."""
+    code 0, no traceback, and either no bag or a valid one. A looping publisher keeps topics on the graph.
+
+    Delays count from the recorder's first line, printed once main() has taken the signals over. Before that the
+    interpreter is starting and importing the module (60-80 ms here, more on a loaded machine): a SIGINT then is
+    Python's own KeyboardInterrupt, as for any Python program."""
     src = _eval_bag(tmp_path / "src", frames=20)
     pub = subprocess.Popen([sys.executable, "-m", "seeme_ros.cli.replay", str(src), "--loop", "--rate", "4"],
                            env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     outcomes = []
     try:
-        # seconds after start; None: 3 s after "recording to" (discovery done, messages recorded)
-        when = [(0.15, signal.SIGINT), (0.3, signal.SIGINT), (0.3, signal.SIGTERM), (0.6, signal.SIGINT),
-                (1.0, signal.SIGINT), (None, signal.SIGINT)]  # fmt: skip
+        # seconds after "starting"; None: 3 s after "recording to" (discovery done, messages recorded)
+        when = [(0.0, signal.SIGINT), (0.1, signal.SIGINT), (0.25, signal.SIGTERM), (0.3, signal.SIGINT),
+                (0.6, signal.SIGINT), (1.0, signal.SIGINT), (None, signal.SIGINT)]  # fmt: skip
         for i, (delay, sig) in enumerate(when):
             out = tmp_path / f"rec{i}"
             rec = subprocess.Popen([sys.executable, "-m", "seeme_ros.cli.record", str(out)], env=dict(os.environ),
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
-            head = []
+            head = wait_for_line(rec, "seeme-record: starting")
             if delay is None:
-                head = wait_for_line(rec, "recording to")
+                head += wait_for_line(rec, "recording to")
                 time.sleep(3.0)
             else:
                 time.sleep(delay)

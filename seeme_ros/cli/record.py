@@ -114,6 +114,7 @@ def _main(args, stop: threading.Event) -> int:
     if os.path.exists(args.out):
         print(f"seeme-record: {args.out} exists", file=sys.stderr)
         return 2
+    print("seeme-record: starting (SIGINT / SIGTERM stop it cleanly from now on)", flush=True)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
