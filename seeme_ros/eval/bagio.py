@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from seeme_ros.body import frames
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.data import msgparse as mp
 from seeme_ros.data.bags import BagReader, BagWriter, typestore
@@ -117,7 +116,8 @@ def write_eval_bag(inputs: EvalInputs, path, storage: str = "mcap", images=None,
     if inputs.interactee is not None:
         body = m.t["seeme_msgs/msg/InteracteeBody"]
         for i, ns in enumerate(inputs.inter_stamps_ns):
-            h = m.header(int(ns), HEADSET if inputs.inter_in_camera[i] else WORLD)
+            h = m.header(int(ns), {"world": WORLD, "camera": HEADSET, "optical": f"{HEADSET}_optical"}[
+                str(inputs.inter_frame[i])])
             events.append((int(ns), 2, INTERACTEE, body(header=h, body_id=BODY_ID, smpl=m.smpl(inputs.interactee, i, h),
                                                         confidence=float("nan"), vertices=np.zeros(0, np.float32))))
     for i, ns in enumerate(inputs.gt_stamps_ns):
@@ -190,7 +190,7 @@ def read_eval_bag(path, clock: str = "auto", body_model=None, salvage: bool = Fa
             raise BagInputError(f"{path}: clock topic {clock_topic} is not in the bag")
         world = None
         frames_ns, pose_ns, pose_p, pose_q = [], [], [], []
-        inter_ns, inter_seqs, inter_cam = [], [], []
+        inter_ns, inter_seqs, inter_frame = [], [], []
         gt_ns, gt_seqs, igt_ns, igt_seqs = [], [], [], []
         scene = None
         wanted = [t for t in (POSE, INTERACTEE, SCENE, IMAGE, GROUND_TRUTH, INTERACTEE_GT) if t in topics]
@@ -213,11 +213,10 @@ def read_eval_bag(path, clock: str = "auto", body_model=None, salvage: bool = Fa
                 elif bm.topic == INTERACTEE:
                     seq = mp.smpl_from_msg(msg.smpl)
                     fid = msg.header.frame_id
-                    if fid.endswith("_optical"):
-                        seq = frames.sequence_to_frame(seq, frames.R_BODY_FROM_OPTICAL, np.zeros(3), body_model)
                     inter_ns.append(stamp)
-                    inter_seqs.append(seq)
-                    inter_cam.append(fid != (world or WORLD))
+                    inter_seqs.append(seq)  # moved into the world by the stream (live.inputs), as in the node
+                    inter_frame.append("world" if fid == (world or WORLD) else
+                                       "optical" if fid.endswith("_optical") else "camera")
                 elif bm.topic == GROUND_TRUTH:
                     gt_ns.append(stamp)
                     gt_seqs.append(mp.smpl_from_msg(msg))
@@ -248,7 +247,7 @@ def read_eval_bag(path, clock: str = "auto", body_model=None, salvage: bool = Fa
         pose_quat=np.asarray(pose_q, np.float64).reshape(-1, 4)[order],
         inter_stamps_ns=np.asarray(inter_ns, np.int64),
         interactee=_stack(inter_seqs),
-        inter_in_camera=np.asarray(inter_cam, bool),
+        inter_frame=np.asarray(inter_frame, dtype=str).reshape(-1),
         scene_points=scene,
         gt_stamps_ns=g_ns,
         gt=_stack([gt_seqs[i] for i in gt_order]),

@@ -28,7 +28,7 @@ class EvalInputs:
     pose_quat: np.ndarray  # (P, 4) float64 xyzw, unit (headset body frame in the world)
     inter_stamps_ns: np.ndarray  # (I,) int64: interactee samples (estimates as the node receives them)
     interactee: SmplSequence | None  # I frames
-    inter_in_camera: np.ndarray  # (I,) bool: sample in the headset body frame (else world)
+    inter_frame: np.ndarray  # (I,) str: the frame each sample is in, one of live.inputs.INPUT_FRAMES
     scene_points: np.ndarray | None  # (N, 3) float32 world
     gt_stamps_ns: np.ndarray  # (G,) int64: wearer ground truth
     gt: SmplSequence  # G frames, world
@@ -94,7 +94,7 @@ def from_episode(ep, name: str | None = None, interactee: str = "noisy", noise_s
         pose_quat=unit_quats(ep.camera_quat),
         inter_stamps_ns=stamps[idx],
         interactee=inter[idx] if idx.size else None,
-        inter_in_camera=np.zeros(idx.size, bool),
+        inter_frame=np.full(idx.size, "world"),
         scene_points=None if ep.scene_points is None else np.asarray(ep.scene_points, np.float32),
         gt_stamps_ns=stamps.copy(),
         gt=ep.wearer.copy(),
@@ -122,7 +122,7 @@ def from_egobody(seq) -> EvalInputs:
         pose_quat=unit_quats(seq.camera_quat),
         inter_stamps_ns=stamps[iv],
         interactee=seq.interactee[iv] if iv.size else None,
-        inter_in_camera=np.zeros(iv.size, bool),
+        inter_frame=np.full(iv.size, "world"),
         scene_points=np.asarray(seq.scene_points, np.float32),
         gt_stamps_ns=stamps[wv],
         gt=seq.wearer[wv],

@@ -123,7 +123,7 @@ def replay(estimator, inputs: EvalInputs, cfg: StreamConfig, interactee_lookahea
                 stream.push_pose(int(inputs.pose_stamps_ns[i]), inputs.pose_pos[i], inputs.pose_quat[i])
             elif k == 1:
                 stream.push_interactee(int(inputs.inter_stamps_ns[i]), BODY_ID, inputs.interactee[i],
-                                       "camera" if inputs.inter_in_camera[i] else "world")  # fmt: skip
+                                       str(inputs.inter_frame[i]))  # fmt: skip
             else:
                 job = stream.push_frame(int(inputs.frame_stamps_ns[i]), arrival=0.0)
                 if job is not None:

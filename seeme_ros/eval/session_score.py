@@ -87,27 +87,31 @@ class FrameSeries:
 
 
 def interactee_world(data, body_model=None) -> dict[int, object]:
-    """Interactee samples moved into the world frame with the headset pose at their stamp (exact or nearest)."""
-    from seeme_ros.body import frames
-    from seeme_ros.body.rotations import np_quat_xyzw_to_mat
+    """Interactee samples moved into the world frame with the headset pose at their stamp, by the node's own map
+    (``live.inputs.track_to_world``: optical -> body -> world); camera-frame samples are left out without a pose."""
+    from seeme_ros.body.params import SmplSequence
+    from seeme_ros.live import inputs
 
-    pose_t = np.asarray(sorted(data.poses), np.int64)
-    out = {}
-    for stamp, rec in data.bodies.items():
-        seq = rec.seq
-        if rec.frame_id == "world":
-            out[stamp] = seq
-            continue
-        if pose_t.size == 0:
-            continue
-        if rec.frame_id.endswith("_optical"):
-            seq = frames.sequence_to_frame(seq, frames.R_BODY_FROM_OPTICAL, np.zeros(3), body_model)
-        k = int(np.clip(np.searchsorted(pose_t, stamp), 0, pose_t.size - 1))
-        if k > 0 and abs(pose_t[k - 1] - stamp) < abs(pose_t[k] - stamp):
-            k -= 1
-        p, q = data.poses[int(pose_t[k])]
-        out[stamp] = frames.sequence_to_frame(seq, np_quat_xyzw_to_mat(q), p, body_model)
-    return out
+    stamps = sorted(data.bodies)
+    if not stamps:
+        return {}
+    names = []
+    for t in stamps:
+        fid = data.bodies[t].frame_id
+        names.append("world" if fid == "world" else "optical" if fid.endswith("_optical") else "camera")
+    code = np.array([inputs.INPUT_FRAMES.index(n) for n in names])
+    poses = None
+    if data.poses:
+        pose_t = np.asarray(sorted(data.poses), np.int64)
+        poses = inputs.Poses(pose_t, np.stack([data.poses[int(t)][0] for t in pose_t]),
+                             np.stack([data.poses[int(t)][1] for t in pose_t]))  # fmt: skip
+    keep = [k for k, n in enumerate(names) if n == "world" or poses is not None]
+    if not keep:
+        return {}
+    track = inputs.BodyTrack(np.asarray(stamps, np.int64)[keep],
+                             SmplSequence.concat(data.bodies[stamps[k]].seq for k in keep), code[keep])  # fmt: skip
+    world = inputs.track_to_world(track, poses, body_model)
+    return {int(t): world[k] for k, t in enumerate(track.times)}
 
 
 def frame_series(res, body_model=None) -> FrameSeries:
