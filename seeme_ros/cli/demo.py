@@ -1,8 +1,11 @@
-"""seeme-demo: the whole live pipeline in one process, scored against the hidden ground truth.
+"""seeme-demo: the whole live pipeline, seeme_node in its own process, scored against the hidden ground truth.
 
-A synthetic headset (30 fps images + pose), a simulated interactee estimator, the latched scene cloud, seeme_node with
-the shipped checkpoint and an observer share one SingleThreadedExecutor (the node's windows run on its own worker
-thread). The observer records every topic (inputs, outputs and ``/wearer/ground_truth``) into an MCAP rosbag2 and
+seeme_node (the shipped checkpoint, config/seeme_node.yaml, ``-p`` overrides) runs in a process of its own, as a user
+runs it, and this process feeds it the way a headset driver would: a synthetic headset (30 fps images + pose), a
+simulated interactee estimator, the latched scene cloud and an observer on one SingleThreadedExecutor. The latency
+printed is the one the feeding process sees (frame published -> estimate received); the node's counters and timings
+come from its /diagnostics. ``--in-process`` puts the node on this process's executor instead (its internals, for
+tests). The observer records every topic (inputs, outputs and ``/wearer/ground_truth``) into an MCAP rosbag2 and
 compares each ``/wearer/estimate`` with the ground truth. With ``--bag`` the inputs (and the ground truth, when the
 bag has it) are replayed from a rosbag2 instead.
 
@@ -60,6 +63,8 @@ def parse_args(argv=None):
                    help="frame of the simulated interactee estimates (default headset, as a camera-side estimator)")
     p.add_argument("-p", "--param", action="append", type=parse_param, default=[], metavar="NAME=VALUE",
                    help="seeme_node parameter override (repeatable), e.g. -p num_inference_steps=10")
+    p.add_argument("--in-process", action="store_true",
+                   help="run seeme_node on this process's executor instead of in its own process")
     p.add_argument("--no-progress", action="store_true", help="no live progress line")
     args = p.parse_args(argv)
     if args.duration is not None and args.duration <= 0:
@@ -128,10 +133,12 @@ def main(argv=None) -> int:
         settings = SessionSettings(
             duration_s=args.duration, seed=args.seed, scenario=args.scenario, bag=args.bag,
             interactee_frame=args.interactee_frame, params=params, record_to=out_dir / "bag",
-            progress=not args.no_progress,
+            progress=not args.no_progress, node_process=not args.in_process,
         )  # fmt: skip
         t0 = time.monotonic()
-        print(f"seeme-demo: {'replaying ' + str(args.bag) if args.bag else 'synthetic world'} -> {out_dir}", flush=True)
+        where = "on this executor" if args.in_process else "in its own process"
+        print(f"seeme-demo: {'replaying ' + str(args.bag) if args.bag else 'synthetic world'}, seeme_node {where} "
+              f"-> {out_dir}", flush=True)  # fmt: skip
         res = run_session(settings, stop)
         fs = frame_series(res)
         summary = {
@@ -141,14 +148,13 @@ def main(argv=None) -> int:
             "source": res.source,
             **score(res, fs),
             "node": {**res.counters,
-                     "inference_ms_p50": float(np.percentile(res.inference_ms, 50)) if res.inference_ms else None,
-                     "window_ms_p95": float(np.percentile(res.window_ms, 95)) if res.window_ms else None,
+                     "inference_ms_p50": res.inference_p50_ms, "window_ms_p95": res.window_p95_ms,
                      "errors": res.node_errors, "rejected": res.node_rejected,
                      "diagnostics": res.data.diagnostics},  # fmt: skip
             "interactee_estimator": {"published": res.interactee_published, "dropped": res.interactee_dropped},
             "settings": {"duration_s": args.duration, "seed": args.seed, "scenario": args.scenario,
                          "window_frames": res.window_frames, "fps": res.fps, "node_parameters": res.params,
-                         "driver_late_ticks": res.driver_late_ticks},  # fmt: skip
+                         "driver_late_ticks": res.driver_late_ticks, "node_in_process": args.in_process},  # fmt: skip
             "recorded": dict(res.data.counts),
             "interrupted": res.interrupted,
             "wall_s": time.monotonic() - t0,

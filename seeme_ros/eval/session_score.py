@@ -80,7 +80,7 @@ class FrameSeries:
     inter_truth: bool  # inter_joints is the interactee's ground truth
     inter_seen: np.ndarray  # (N,) bool: a reported interactee sample with this stamp
     cam_pos: np.ndarray  # (N, 3) (NaN without a pose)
-    latency_ms: np.ndarray  # (N,) observer-side (NaN without the image arrival)
+    latency_ms: np.ndarray  # (N,) headset frame published (else: its image arrived here) -> estimate arrived here
     node_latency_ms: np.ndarray
     used_interactee: np.ndarray
     used_scene: np.ndarray
@@ -140,8 +140,10 @@ def frame_series(res, body_model=None) -> FrameSeries:
         if int(s) in d.poses:
             cam[k] = d.poses[int(s)][0]
 
-    def lat(s):
-        img = d.images.get(int(s))
+    sent_at = getattr(res, "sent_at", None) or {}
+
+    def lat(s):  # from the frame's publication (the feeding process's clock) when known, else its arrival here
+        img = sent_at.get(int(s), d.images.get(int(s)))
         return (d.estimates[int(s)].received - img) * 1e3 if img is not None else np.nan
 
     ests = [d.estimates[int(s)] for s in stamps]
@@ -196,8 +198,9 @@ def score(res, fs: FrameSeries) -> dict:
         "estimate_rate_hz": rate,
         "input_rate_hz": float((len(res.sent) - 1) / res.send_s) if res.send_s > 0 and len(res.sent) > 1 else None,
         "latency_ms": {**latency_stats(fs.latency_ms[steady]),
-                       "definition": "headset image arrival -> /wearer/estimate arrival at the observer, frames after "
-                                     f"the first window filled (frame >= {F - 1})"},
+                       "definition": "headset image published by the feeding process (bag replay / synthetic driver) "
+                                     "-> /wearer/estimate arrival in that process, frames after the first window "
+                                     f"filled (frame >= {F - 1})"},
         "node_latency_ms": {**latency_stats(fs.node_latency_ms[steady]),
                             "definition": "WearerEstimate.latency_ms (image arrival at the node -> publication)"},
         "fill_latency_ms": {**latency_stats(fs.latency_ms[~steady]),

@@ -1,6 +1,7 @@
 """Synthetic sensors around seeme_node and an observer that records and scores it (``seeme-demo``, ``seeme-bench``).
 
-All of them are plain nodes meant for one SingleThreadedExecutor in one process, next to ``SeemeNode``:
+All of them are plain nodes meant for one SingleThreadedExecutor in one process, next to ``SeemeNode`` or with
+seeme_node in a process of its own (``demo_session.NodeProcess``, as a headset driver would feed it):
 
 - ``HeadsetDriver``: the clock. A 30 fps ROS timer publishes, per headset frame, a small depth-shaded mono8 image of
   the scene and the interactee (``/headset/image``, sensor-data QoS), the headset pose (``/headset/pose``) and the
@@ -71,6 +72,7 @@ class HeadsetDriver(Node):
         self.pub_igt = self.create_publisher(SmplParams, INTERACTEE_TRUTH_TOPIC, GROUND_TRUTH_QOS)
         self.camera = HeadsetCamera(source)
         self.sent: list[int] = []  # stamps, in order
+        self.sent_at: dict[int, float] = {}  # stamp -> time.monotonic() just before its image was published
         self.late_ticks = 0  # ticks that had to publish more than one frame
         self._timer = None
         self._start = 0.0
@@ -113,6 +115,7 @@ class HeadsetDriver(Node):
         msg = Image(header=cv.make_header(stamp, "headset_optical"), height=img.shape[0], width=img.shape[1],
                     encoding="mono8", is_bigendian=0, step=img.shape[1])  # fmt: skip
         msg.data = img.tobytes()
+        self.sent_at[stamp] = time.monotonic()
         self.pub_image.publish(msg)
         self.sent.append(stamp)
 
@@ -222,10 +225,13 @@ class ObserverData:
     interactee_truth: dict[int, SmplSequence] = field(default_factory=dict)
     estimates: dict[int, EstimateRecord] = field(default_factory=dict)
     duplicate_estimates: int = 0
+    last_estimate_at: float | None = None  # time.monotonic() of the last estimate's arrival
     scene: np.ndarray | None = None
     diagnostics: dict[str, str] = field(default_factory=dict)  # the node's last report
     diagnostics_level: int = 0
     diagnostics_message: str = ""
+    diagnostics_at: float | None = None  # time.monotonic() the last report arrived
+    diagnostics_history: list[tuple[float, dict[str, str]]] = field(default_factory=list)  # (arrival, values)
     counts: dict[str, int] = field(default_factory=dict)  # messages per topic
 
 
@@ -306,6 +312,7 @@ class Observer(Node):
     def _on_estimate(self, raw: bytes, arrival: float) -> None:
         msg = deserialize_message(raw, self._types["WearerEstimate"])
         stamp = cv.stamp_to_ns(msg.header.stamp)
+        self.data.last_estimate_at = arrival
         if stamp in self.data.estimates:
             self.data.duplicate_estimates += 1
             return
@@ -325,10 +332,14 @@ class Observer(Node):
                 lvl = status.level
                 self.data.diagnostics_level = int(lvl[0]) if isinstance(lvl, bytes) else int(lvl)
                 self.data.diagnostics_message = status.message
+                self.data.diagnostics_at = arrival
+                self.data.diagnostics_history.append((arrival, self.data.diagnostics))
 
-    def latency_ms(self, stamp: int) -> float | None:
-        """Observer-side latency of one frame: the headset image's arrival -> the estimate's arrival (ms)."""
-        est, img = self.data.estimates.get(stamp), self.data.images.get(stamp)
+    def latency_ms(self, stamp: int, sent_at: dict[int, float] | None = None) -> float | None:
+        """Latency of one frame as the feeding process sees it: the headset image's publication (``sent_at``, the
+        driver's; else its arrival here) -> the estimate's arrival (ms)."""
+        est = self.data.estimates.get(stamp)
+        img = sent_at.get(stamp) if sent_at else self.data.images.get(stamp)
         if est is None or img is None:
             return None
         return (est.received - img) * 1e3

@@ -107,6 +107,9 @@ def node_report(core) -> DiagnosticArray:
         rep.add("dropped frames", str(c.frames_dropped))
         rep.add("dropped steps (superseded windows)", str(c.windows_superseded))
         rep.add("window resets", str(c.resets))
+        for key in ("windows_started", "windows_done", "duplicate_frames", "interactee_samples", "pose_samples",
+                    "scenes"):  # fmt: skip - what an out-of-process client (seeme-demo, seeme-bench) reads back
+            rep.add(key.replace("_", " "), str(getattr(c, key)))
         rep.add("scene loaded", str(stream.has_scene))
         g = stream.governor
         if g is not None:
