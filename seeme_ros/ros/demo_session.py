@@ -283,6 +283,8 @@ def run_session(settings: SessionSettings, stop: threading.Event | None = None, 
         target.final_report(ex, observer, stop)
         progress.close()
         rep = target.report(observer)
+        if rep.get("process") is not None and t_first:  # CPU over the steady state, after the first window filled
+            rep["process"]["usage"] = target.usage(t_first[0] + window_frames / fps, t_sent_end)
         return SessionResult(
             mode=mode, sent=list(sent), data=observer.data, fps=float(fps), window_frames=int(window_frames),
             checkpoint_id=rep["checkpoint_id"], device=rep["device"], params=dict(settings.params),
