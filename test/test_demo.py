@@ -1,6 +1,8 @@
-"""seeme-demo end to end (in this process, tiny untrained checkpoint, a few seconds of stream) and its building blocks.
+"""seeme-demo end to end (tiny untrained checkpoint, a few seconds of stream) and its building blocks.
 
-The synthetic run's output folder is shared by the bag-replay test (``--bag`` on the recorded bag).
+The synthetic run is the user's path: seeme_node in its own process, its counters read back from /diagnostics. Its
+output folder is shared by the bag-replay test (``--bag`` on the recorded bag), which runs the node on the test
+process's executor (``--in-process``), as does the no-estimate test.
 """
 
 from __future__ import annotations
@@ -47,7 +49,9 @@ def test_synthetic_demo_records_scores_and_plots(synthetic_run):
     for key in SUMMARY_KEYS:
         assert key in s, key
     n = int(round(DURATION * 30))
-    assert s["mode"] == "synthetic" and s["frames_sent"] == n
+    assert s["mode"] == "synthetic" and s["frames_sent"] == n and s["settings"]["node_in_process"] is False
+    assert s["node"]["frames"] == n and s["node"]["windows_done"] > 0 and s["node"]["inference_ms_p50"] > 0
+    assert s["node"]["diagnostics"]["checkpoint"] == s["checkpoint"] and s["checkpoint"].startswith("tiny:")
     assert s["source"]["scenario"].startswith("conversation") and s["source"]["interactee_frame"] == "headset"
     # best-effort images on a loaded 2-core machine may lose one or two frames; nothing else may be missing
     assert s["missing"] <= 2 and s["estimates_received"] == s["frames_sent"] - s["missing"]
@@ -94,7 +98,8 @@ def test_bag_replay_is_scored_against_recorded_ground_truth(synthetic_run, tmp_p
     rc, first = synthetic_run
     assert rc == 0
     out = tmp_path / "replay"
-    assert demo.main(["--bag", str(first / "bag"), "--checkpoint", str(ckpt), "--out", str(out), "--no-progress"]) == 0
+    assert demo.main(["--bag", str(first / "bag"), "--checkpoint", str(ckpt), "--out", str(out), "--no-progress",
+                      "--in-process"]) == 0  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
     with BagReader(first / "bag") as r:
         n_images = r.topics()["/headset/image"].count
@@ -126,7 +131,8 @@ def test_no_estimate_is_a_failure(tmp_path, ckpt, capsys):  # noqa: F811
             img = Image(header=cv.make_header(t, "headset_optical"), height=2, width=2, encoding="mono8", step=2)
             img.data = bytes(4)
             w.write("/headset/image", t, serialize_message(img))
-    rc = demo.main(["--bag", str(bag), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o"), "--no-progress"])
+    rc = demo.main(["--bag", str(bag), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o"), "--no-progress",
+                    "--in-process"])  # fmt: skip
     err = capsys.readouterr().err
     assert rc == 1 and "no estimates received" in err and "frames in" in err
     s = json.loads((tmp_path / "o" / "summary.json").read_text())

@@ -300,7 +300,7 @@ def run_config(spec: dict) -> dict:
             "cpu_percent": usage.get("cpu_percent"), "machine_cpu_percent": usage.get("machine_cpu_percent"),
             "bench_cpu_percent": own.cpu_percent(steady_from, res.t_end),
             "peak_rss_mb": usage.get("peak_rss_mb"),
-            "node_errors": res.node_errors,
+            "node_errors": res.node_errors, "node_pid": (res.node_process or {}).get("pid"),
             "cpu_model": cpu_model(), "cpu_count": os.cpu_count(),
         })  # fmt: skip
         met = (s["missing"] == 0 and lat["p95"] is not None and lat["p95"] <= TARGET_P95_MS
@@ -355,14 +355,15 @@ def add_live_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_live(args) -> int:
-    from seeme_ros.ros.demo_session import parse_param
+    from seeme_ros.ros.demo_session import DemoError, node_parameters, parse_param
 
     if args.duration <= 0:
         print("seeme-bench: error: --duration must be > 0", file=sys.stderr)
         return 2
     try:
         params = dict(parse_param(t) for t in args.param)
-    except argparse.ArgumentTypeError as exc:
+        node_parameters(args.checkpoint, params)  # a bad name or value: say so before starting anything
+    except (argparse.ArgumentTypeError, DemoError) as exc:
         print(f"seeme-bench: error: {exc}", file=sys.stderr)
         return 2
     print(machine_line(), flush=True)
@@ -470,7 +471,7 @@ def run_sweep(args) -> int:
     rows, seen = [], {}
     for p in sweep_points(args, frames):
         est = ests[p["checkpoint"]]
-        key = (p["checkpoint"], p["K"], p["steps"], p["scene_points"])
+        key = (p["checkpoint"], p["K"], p["steps"], p["scene_points"] or est.window_cfg.scene_points)
         if key not in seen:
             base_cfg = est.window_cfg
             if p["scene_points"]:

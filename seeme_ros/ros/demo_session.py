@@ -173,6 +173,7 @@ def run_session(settings: SessionSettings, stop: threading.Event | None = None, 
         target.start()  # a node process loads while this one builds its nodes
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         ex = SingleThreadedExecutor()
+        target.attach(ex, stop)  # a node that does not configure fails here, before anything is written
         if settings.record_to is not None:
             from seeme_ros.data.bags import BagWriter
 
@@ -181,7 +182,7 @@ def run_session(settings: SessionSettings, stop: threading.Event | None = None, 
         observer = dn.Observer(writer, NODE_NAME)
         nodes.append(observer)
         ex.add_node(observer)
-        window_frames = target.attach(ex, observer, stop)
+        window_frames = target.window_frames(ex, observer, stop)
         scorer = Scorer(observer.data, target.body_model)
         progress = _Progress(settings.progress, out)
         t_first: list[float] = []
@@ -381,7 +382,7 @@ class InProcessNode:
     def start(self) -> None:
         pass
 
-    def attach(self, ex, observer, stop) -> int:
+    def attach(self, ex, stop) -> None:
         from rclpy.parameter import Parameter
 
         from seeme_ros.ros.node import SeemeNode
@@ -392,7 +393,9 @@ class InProcessNode:
             raise DemoError(f"seeme_node did not configure: {core.config_error}")
         ex.add_node(self.node)
         self.body_model = core.estimator.body_model
-        return core.stream.F
+
+    def window_frames(self, ex, observer, stop) -> int:
+        return self.node.core.stream.F
 
     def check(self) -> None:
         pass
@@ -461,6 +464,7 @@ class NodeProcess:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._ps = None
+        self._deadline = 0.0
         self.returncode = None
 
     def command(self) -> list[str]:
@@ -513,24 +517,35 @@ class NodeProcess:
     def tail(self, n: int = 8) -> str:
         return "\n".join(self.lines[-n:])
 
-    def attach(self, ex, observer, stop) -> int:
-        """Wait until the node configured (its output says so) and its /diagnostics report arrives; returns the
-        window length it reports."""
-        end = time.monotonic() + self.start_timeout_s
-        while time.monotonic() < end and not stop.is_set():
-            ex.spin_once(timeout_sec=0.05)
-            if self.failed.is_set() and not self.configured.is_set():
+    def attach(self, ex, stop) -> None:
+        """Wait until the node says it configured (its output); DemoError with its reason when it does not."""
+        self._deadline = time.monotonic() + self.start_timeout_s
+        while time.monotonic() < self._deadline and not stop.is_set() and not self.configured.is_set():
+            if self.failed.is_set():
                 time.sleep(0.2)  # the rest of the message
                 why = next((ln for ln in reversed(self.lines) if "configure failed" in ln or "invalid" in ln), None)
                 raise DemoError(f"seeme_node did not configure: {why or 'exited with status ' + str(self.proc.poll())}"
                                 f"\n{self.tail()}")  # fmt: skip
-            frames = _int(observer.data.diagnostics.get("window frames"))
-            if self.configured.is_set() and frames:
+            self.configured.wait(0.05)
+        self._timeout(stop, "configure")
+
+    def window_frames(self, ex, observer, stop) -> int:
+        """The window length of the node's first /diagnostics report (it comes at 1 Hz)."""
+        self._deadline = max(self._deadline, time.monotonic() + 10.0)
+        while time.monotonic() < self._deadline and not stop.is_set():
+            ex.spin_once(timeout_sec=0.05)
+            self.check()
+            if frames := _int(observer.data.diagnostics.get("window frames")):
                 return frames
+        self._timeout(stop, "report on /diagnostics")
+        return 0
+
+    def _timeout(self, stop, what: str) -> None:
         if stop.is_set():
-            raise DemoError("interrupted while seeme_node was starting", code=130)
-        raise DemoError(f"seeme_node (pid {self.proc.pid}) did not configure and report on /diagnostics within "
-                        f"{self.start_timeout_s:.0f} s:\n{self.tail()}")  # fmt: skip
+            raise DemoError(f"interrupted while waiting for seeme_node to {what}", code=130)
+        if time.monotonic() >= self._deadline:
+            raise DemoError(f"seeme_node (pid {self.proc.pid}) did not {what} within {self.start_timeout_s:.0f} s:"
+                            f"\n{self.tail()}")  # fmt: skip
 
     def check(self) -> None:
         if self.proc.poll() is not None:
