@@ -292,8 +292,8 @@ def run_config(spec: dict) -> dict:
             "windows_done": res.counters.get("windows_done"), "dropped_steps": res.counters.get("windows_superseded"),
             "inference_p50_ms": res.inference_p50_ms, "inference_p95_ms": res.inference_p95_ms,
             "window_p95_ms": res.window_p95_ms,
-            "governor_level": None if gov["level"] is None else f"{gov['level']}/{gov['max_level']} of "
-                                                                f"{gov['levels'] - 1}",
+            "governor_level": "off (budget 0)" if not params["latency_budget"] else None if gov["level"] is None
+            else f"{gov['level']}/{gov['max_level']} of {gov['levels'] - 1}",
             "governor_sampling": gov["sampling"],
             "governor_at_level_0": None if gov["at_level_0"] is None else 100.0 * gov["at_level_0"],
             "governor": gov,
