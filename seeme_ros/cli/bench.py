@@ -424,7 +424,7 @@ def add_sweep_arguments(p: argparse.ArgumentParser) -> None:
                    help="steps of the other axes (default: the node's)")
     p.add_argument("--guidance", type=float, default=settings.default("guidance_scale"),
                    help="guidance scale (default: the node's)")
-    p.add_argument("--sequences", type=int, default=3, help="synthetic test-split sequences for MPJPE (default 3)")
+    p.add_argument("--sequences", type=int, default=8, help="synthetic test-split sequences for MPJPE (default 8)")
     p.add_argument("--repeats", type=int, default=8, help="timed windows per point (default 8)")
     p.add_argument("--engine", default="torch", help="inference engine (default torch; see available_engines)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
