@@ -37,8 +37,9 @@ SUMMARY_KEYS = ("frames_sent", "estimates_received", "missing", "estimate_rate_h
 @pytest.fixture(scope="module")
 def synthetic_run(tmp_path_factory, ckpt):  # noqa: F811
     out = tmp_path_factory.mktemp("demo") / "run"
+    # no graceful degradation: on a loaded machine its larger strides would leave the last frames without a window
     rc = demo.main(["--checkpoint", str(ckpt), "--duration", str(DURATION), "--seed", str(SEED), "--scenario",
-                    "conversation", "--out", str(out), "--no-progress"])  # fmt: skip
+                    "conversation", "--out", str(out), "--no-progress", "-p", "latency_budget=0"])  # fmt: skip
     return rc, out
 
 
