@@ -444,13 +444,19 @@ def test_governor_steps_down_under_load_and_back_up():
 
 
 def test_stream_uses_the_governors_level(estimator):
-    s = WindowStream(StreamConfig(stride=1, num_samples=2, num_inference_steps=2, latency_budget=1e-6),
-                     estimator.window_cfg)  # fmt: skip
+    s = WindowStream(StreamConfig(stride=1, num_samples=2, num_inference_steps=2, latency_budget=1e-6,
+                                  between_frames="latest"), estimator.window_cfg)  # fmt: skip
     triggers = []
     for i in range(16 + 150):  # every window is over the (tiny) budget: the governor walks down the whole ladder
-        for job in feed(s, 1, start=i):
+        for job in filter(None, [moving_feed(s, i).job]):
             triggers.append(job.indices[-1])
             s.observe(job, s.run(job, estimator))  # as StreamWorker does (offline runs never degrade)
     g = s.governor
     assert g.index == len(g.levels) - 1 and str(g.level) == "K=1 steps=1 stride=8" and s.stride == 8
     assert np.diff(triggers)[-2:].tolist() == [8, 8] and np.diff(triggers)[0] == 1  # the stride followed it
+    w = WindowStream(StreamConfig(stride=1, num_samples=2, num_inference_steps=2, latency_budget=1e-6,
+                                  between_frames="window"), estimator.window_cfg)  # fmt: skip
+    for i in range(16 + 60):
+        for job in feed(w, 1, start=i):
+            w.observe(job, w.run(job, estimator))
+    assert str(w.governor.level) == "K=1 steps=1 stride=1" and w.stride == 1  # "window": the stride never grows

@@ -1,8 +1,9 @@
 """Graceful degradation: keep window time within the latency budget by stepping the sampling down, and back up.
 
 Owns the ladder of sampling levels and the rule that moves along it. Level 0 is the configured setting (K samples,
-S sampler steps, stride s); each lower level is cheaper: K halved down to 1, then S halved down to 1, then the stride
-doubled (at most the window length). After every window the governor looks at the recent window times:
+S sampler steps, stride s); each lower level is cheaper: K halved down to 1, then S halved down to 1, then (only with
+``between_frames: latest``, where frames between windows leave at once) the stride doubled, at most to 8 and the
+window length. After every window the governor looks at the recent window times:
 
 - step down one level when the 90th percentile of the last ``WINDOW`` windows exceeds ``DOWN`` x the budget, where
   the budget is the smaller of ``latency_budget`` and the time between two windows (stride x frame period): a window
@@ -60,6 +61,7 @@ def ladder(num_samples: int, steps: int, stride: int, max_stride: int) -> list[L
 
 class Governor:
     def __init__(self, base: Level, max_stride: int, budget_s: float):
+        self.max_stride = max_stride
         self.levels = ladder(base.num_samples, base.steps, base.stride, max_stride)
         self.budget_s = budget_s
         self.index = 0

@@ -196,9 +196,12 @@ class WindowStream:
     def _level(self, estimator) -> governor.Level:
         """The sampling level of the next window; the governor follows runtime changes of K and the steps."""
         base = governor.Level(self.cfg.num_samples, worker.sample_steps(estimator, self.cfg), self.cfg.stride)
+        # a longer stride only helps when the frames between windows leave at once ("latest"); with "window" they
+        # would wait for the next window, so the ladder stops at the configured stride
+        max_stride = self.F if self.cfg.between_frames == "latest" else self.cfg.stride
         g = self.governor
-        if g is None or g.levels[0] != base or g.budget_s != self.cfg.latency_budget:
-            self.governor = g = governor.Governor(base, self.F, self.cfg.latency_budget)
+        if g is None or g.levels[0] != base or g.budget_s != self.cfg.latency_budget or g.max_stride != max_stride:
+            self.governor = g = governor.Governor(base, max_stride, self.cfg.latency_budget)
         return g.level
 
     # --- inputs ---------------------------------------------------------------------------------------------------
