@@ -43,8 +43,18 @@ from seeme_ros.body.skeleton import (
     betas_for_height,
 )
 
+_AXES = {"X": 0, "Y": 1, "Z": 2}
+
+
+class BvhError(ValueError):
+    """The BVH text is malformed or lacks what the importer needs."""
+
+
 CMU_SCALE = 0.0254 / 0.45  # metres per CMU BVH unit (data README)
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # (x, y, z) -> (x, -z, y)
+# Length units a BVH may be written in (metres per file unit); ``infer_scale`` picks one from the body's height.
+UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": CMU_SCALE}
+PLAUSIBLE_HEIGHT_M = (1.0, 2.3)  # a standing adult (or teenager); outside this the units are judged wrong
 
 # SMPL joint -> BVH joint whose position is the target and whose global rotation gives the initial orientation.
 # Positions: None = no position target (the joint is placed by its parents). Rotations: the BVH joint whose global
@@ -67,19 +77,141 @@ CMU_ROTATION_MAP: dict[str, str] = {
     "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand", "left_hand": "LeftHand",
     "right_hand": "RightHand",
 }  # fmt: skip
-# Head top (for the body height: the first one present) and the lowest points of the feet (all present ones), by
-# name: CMU names, then SMPL joint names (a BVH exported from an SMPL-topology skeleton).
-_HEAD_TOP = ("Head_End", "Head", "head_End", "head")
-_FOOT_POINTS = ("LeftToeBase_End", "RightToeBase_End", "LeftToeBase", "RightToeBase", "LeftFoot", "RightFoot",
-                "left_foot_End", "right_foot_End", "left_foot", "right_foot", "left_ankle", "right_ankle")
-
 SMPL_IDENTITY_MAP: dict[str, str] = {n: n for n in JOINT_NAMES}  # a BVH of an SMPL-topology skeleton
 
-_AXES = {"X": 0, "Y": 1, "Z": 2}
+
+def _sided(table: dict[str, tuple], left: str, right: str) -> dict[str, tuple]:
+    """Expand ``{"left_x": ("Foo{s}",)}`` into left and right entries, ``{s}`` becoming ``left`` / ``right``."""
+    out: dict[str, tuple] = {}
+    for smpl, cands in table.items():
+        if smpl.startswith("left_"):
+            out[smpl] = tuple(c.format(s=left) for c in cands)
+            out["right_" + smpl[5:]] = tuple(c.format(s=right) for c in cands)
+        else:
+            out[smpl] = tuple(cands)
+    return out
 
 
-class BvhError(ValueError):
-    """The BVH text is malformed or lacks what the importer needs."""
+@dataclass(frozen=True)
+class SkeletonFamily:
+    """A naming convention of BVH skeletons: per SMPL joint, candidate BVH joints (the first present one is used) for
+    the position target (empty: no target) and for the rotation (required). ``head_top``: end sites that mark the
+    top of the head (then the body height is measured in the rest pose; otherwise it is fitted to the bone lengths,
+    see ``rest_height``)."""
+
+    name: str
+    positions: dict[str, tuple[str, ...]]
+    rotations: dict[str, tuple[str, ...]]
+    head_top: tuple[str, ...] = ()
+    feet: tuple[str, ...] = ()
+
+    def missing(self, names) -> list[str]:
+        """BVH joints this family needs that ``names`` lacks (the first candidate of each unresolved entry)."""
+        have = set(names)
+        need = [c for c in list(self.rotations.values()) + [p for p in self.positions.values() if p]
+                if not any(n in have for n in c)]  # fmt: skip
+        return sorted({c[0] for c in need})
+
+    def maps(self, names) -> tuple[dict[str, str | None], dict[str, str]]:
+        """(position map, rotation map), SMPL joint -> BVH joint name, for a BVH with joints ``names``."""
+        missing = self.missing(names)
+        if missing:
+            raise BvhError(f"{self.name} skeleton lacks joints {missing}")
+        have = set(names)
+
+        def first(c):
+            return next((n for n in c if n in have), None)
+
+        return ({j: first(self.positions.get(j, ())) for j in JOINT_NAMES},
+                {j: first(self.rotations[j]) for j in JOINT_NAMES})  # fmt: skip
+
+
+def _one(m: dict[str, str | None]) -> dict[str, tuple[str, ...]]:
+    return {k: (v,) if v else () for k, v in m.items()}
+
+
+FAMILIES: tuple[SkeletonFamily, ...] = (
+    SkeletonFamily("smpl", _one(SMPL_IDENTITY_MAP), _one(SMPL_IDENTITY_MAP), ("head_End",),
+                   ("left_foot_End", "right_foot_End", "left_foot", "right_foot", "left_ankle", "right_ankle")),
+    SkeletonFamily("cmu", _one(CMU_POSITION_MAP), _one(CMU_ROTATION_MAP), ("Head_End",),
+                   ("LeftToeBase_End", "RightToeBase_End", "LeftToeBase", "RightToeBase", "LeftFoot", "RightFoot")),
+    # Bandai-Namco-Research-Motiondataset: joint_Root > Hips > Spine > Chest > Neck > Head, *_L / *_R limbs; every
+    # joint has position channels; bones run along local x, so the zero-rotation rest pose is not a standing pose.
+    SkeletonFamily("bandai", _sided({
+        "pelvis": ("Hips",), "left_hip": ("UpperLeg{s}",), "left_knee": ("LowerLeg{s}",), "left_ankle": ("Foot{s}",),
+        "left_foot": ("Toes{s}",), "spine1": ("Spine",), "spine3": ("Chest",), "neck": ("Neck",), "head": ("Head",),
+        "left_collar": ("Shoulder{s}",), "left_shoulder": ("UpperArm{s}",), "left_elbow": ("LowerArm{s}",),
+        "left_wrist": ("Hand{s}",),
+    }, "_L", "_R"), _sided({
+        "pelvis": ("Hips",), "left_hip": ("UpperLeg{s}",), "left_knee": ("LowerLeg{s}",), "left_ankle": ("Foot{s}",),
+        "left_foot": ("Toes{s}",), "spine1": ("Spine",), "spine2": ("Spine",), "spine3": ("Chest",),
+        "neck": ("Neck",), "head": ("Head",), "left_collar": ("Shoulder{s}",), "left_shoulder": ("UpperArm{s}",),
+        "left_elbow": ("LowerArm{s}",), "left_wrist": ("Hand{s}",), "left_hand": ("Hand{s}",),
+    }, "_L", "_R")),  # fmt: skip
+    # Blender / Rigify deform bones (ReActIdle): pelvis, spine, spine.001, neck, face, *.L / *.R; no hands (the
+    # forearm's end site is the wrist) and no toes (the foot's end site is the toe tip).
+    SkeletonFamily("rigify", _sided({
+        "pelvis": ("pelvis",), "left_hip": ("thigh{s}",), "left_knee": ("shin{s}",), "left_ankle": ("foot{s}",),
+        "left_foot": ("toe{s}", "foot{s}_End"), "spine2": ("spine.001",), "neck": ("neck",),
+        "head": ("head", "face"), "left_shoulder": ("upper_arm{s}",), "left_elbow": ("forearm{s}",),
+        "left_wrist": ("hand{s}", "forearm{s}_End"),
+    }, ".L", ".R"), _sided({
+        "pelvis": ("pelvis",), "left_hip": ("thigh{s}",), "left_knee": ("shin{s}",), "left_ankle": ("foot{s}",),
+        "left_foot": ("toe{s}", "foot{s}"), "spine1": ("spine",), "spine2": ("spine",), "spine3": ("spine.001",),
+        "neck": ("neck",), "head": ("head", "face"), "left_collar": ("shoulder{s}",),
+        "left_shoulder": ("upper_arm{s}",), "left_elbow": ("forearm{s}",), "left_wrist": ("hand{s}", "forearm{s}"),
+        "left_hand": ("hand{s}", "forearm{s}"),
+    }, ".L", ".R")),  # fmt: skip
+    # Daz-friendly CMU conversion (cgspeed "Daz" release): hip > abdomen > chest > neck > head, lCollar / lShldr /
+    # lForeArm / lHand, lButtock > lThigh > lShin > lFoot (the foot's end site is the toe).
+    SkeletonFamily("daz", _sided({
+        "pelvis": ("hip",), "left_hip": ("{s}Thigh",), "left_knee": ("{s}Shin",), "left_ankle": ("{s}Foot",),
+        "left_foot": ("{s}Toe", "{s}Foot_End"), "spine1": ("abdomen",), "spine3": ("chest",), "neck": ("neck",),
+        "head": ("head",), "left_shoulder": ("{s}Shldr",), "left_elbow": ("{s}ForeArm",), "left_wrist": ("{s}Hand",),
+        "left_hand": ("{s}Mid1", "{s}Index1"),
+    }, "l", "r"), _sided({
+        "pelvis": ("hip",), "left_hip": ("{s}Thigh",), "left_knee": ("{s}Shin",), "left_ankle": ("{s}Foot",),
+        "left_foot": ("{s}Toe", "{s}Foot"), "spine1": ("abdomen",), "spine2": ("abdomen",), "spine3": ("chest",),
+        "neck": ("neck",), "head": ("head",), "left_collar": ("{s}Collar",), "left_shoulder": ("{s}Shldr",),
+        "left_elbow": ("{s}ForeArm",), "left_wrist": ("{s}Hand",), "left_hand": ("{s}Hand",),
+    }, "l", "r"), ("head_End",),
+                   ("lToe_End", "rToe_End", "lFoot_End", "rFoot_End", "lToe", "rToe", "lFoot", "rFoot")),  # fmt: skip
+)
+FAMILY_BY_NAME = {f.name: f for f in FAMILIES}
+
+
+def detect_family(names, source: str = "") -> SkeletonFamily:
+    """The skeleton family whose joints ``names`` has (in ``FAMILIES`` order); otherwise a ``BvhError`` naming the
+    closest family and the joints it lacks."""
+    names = list(names)
+    scored = [(len(f.missing(names)), i, f) for i, f in enumerate(FAMILIES)]
+    n_missing, _, best = min(scored, key=lambda s: s[:2])
+    if n_missing == 0:
+        return best
+    raise BvhError(f"{source or 'BVH'}: skeleton not recognised (known: {', '.join(f.name for f in FAMILIES)}); the "
+                   f"closest, {best.name}, lacks joints {best.missing(names)}")  # fmt: skip
+
+
+def infer_scale(height_units: float, units: str | float | None = None, source: str = "") -> tuple[float, str]:
+    """(metres per file unit, unit name) for a body ``height_units`` tall in file units.
+
+    units: None / "auto" picks the unit of ``UNITS`` that makes the body closest to 1.7 m (log scale) and fails
+    unless that lies in ``PLAUSIBLE_HEIGHT_M``; a unit name or a number (metres per unit) overrides.
+    """
+    if units is not None and units != "auto":
+        if isinstance(units, str):
+            if units not in UNITS:
+                raise BvhError(f"unknown units {units!r} (choose from {', '.join(UNITS)} or a number)")
+            return UNITS[units], units
+        return float(units), f"{float(units):g} m/unit"
+    if not height_units > 0:
+        raise BvhError(f"{source or 'BVH'}: body height {height_units} file units: cannot infer the units")
+    name = min(UNITS, key=lambda u: abs(math.log(height_units * UNITS[u] / 1.7)))
+    h = height_units * UNITS[name]
+    if not PLAUSIBLE_HEIGHT_M[0] <= h <= PLAUSIBLE_HEIGHT_M[1]:
+        raise BvhError(f"{source or 'BVH'}: body {height_units:.4g} file units tall is not a person in any of "
+                       f"{', '.join(UNITS)}; pass the units explicitly")  # fmt: skip
+    return UNITS[name], name
 
 
 @dataclass
@@ -292,6 +424,14 @@ class BvhMotion:
     reference_rotations: np.ndarray  # (J, 3, 3) global rotations of the rest reference (T-pose), BVH frame
     rest_height_m: float  # standing height of the BVH body, head top to sole, metres
     source: str = ""
+    # (24, 3, 3) per SMPL joint: R_ref such that the joint's initial SMPL global rotation is rotations[:, b] @ R_ref^T
+    # for its rotation-map BVH joint b (None: reference_rotations[b], exact for a T-pose that matches SMPL's)
+    smpl_reference: np.ndarray | None = None
+    family: str = ""
+    scale: float = 1.0  # metres per file unit
+    units: str = ""
+    reference: str = ""  # which pose served as the rest reference (see ``bvh_to_world``)
+    height_source: str = ""  # "head top" (measured in the rest pose) or "bone lengths" (fitted)
 
     def index(self, name: str) -> int:
         try:
@@ -300,48 +440,238 @@ class BvhMotion:
             raise BvhError(f"{self.source or 'BVH'}: no joint named {name!r}") from None
 
 
+def detect_tpose_frame(bvh: Bvh, zero_fraction: float = 0.8) -> int | None:
+    """0 when frame 0 is a calibration T-pose (CMU cgspeed: at least ``zero_fraction`` of its rotation channels are
+    exactly zero, and fewer than half of frame 1's), else None."""
+    flat = [c for ch in bvh.channels for c in ch]
+    cols = [k for k, c in enumerate(flat) if c.lower().endswith("rotation")]
+    if bvh.num_frames < 3 or not cols:
+        return None
+    zero = np.abs(bvh.motion[:2, cols]) < 1e-9
+    return 0 if zero[0].mean() >= zero_fraction and zero[1].mean() < 0.5 else None
+
+
+# Per SMPL joint, for the reference orientation (``_aligned_reference``): candidate joint pairs (a, b) whose vector
+# b - a is the segment axis, compared between the BVH reference pose and SMPL's rest pose ("up": the vertical), and
+# the second axis: "hips" / "shoulders" (the body's left, from that joint pair) or "forward" (for sideways segments).
+_SEGMENTS: dict[str, tuple[tuple, str]] = {
+    "pelvis": ((("pelvis", "neck"), ("pelvis", "spine3"), ("pelvis", "head")), "hips"),
+    "spine1": ((("spine1", "spine3"), ("spine1", "neck"), ("pelvis", "neck")), "hips"),
+    "spine2": ((("spine2", "neck"), ("spine1", "neck"), ("pelvis", "neck")), "shoulders"),
+    "spine3": ((("spine3", "neck"), ("spine2", "neck"), ("spine1", "neck"), ("pelvis", "neck")), "shoulders"),
+    "neck": (("up",), "shoulders"),
+    "head": (("up",), "shoulders"),
+    "left_hip": ((("left_hip", "left_knee"),), "hips"),
+    "left_knee": ((("left_knee", "left_ankle"),), "hips"),
+    "left_ankle": ((("left_ankle", "left_foot"),), "hips"),
+    "left_foot": ((("left_ankle", "left_foot"),), "hips"),
+    "left_collar": ((("neck", "left_shoulder"), ("spine3", "left_shoulder")), "forward"),
+    "left_shoulder": ((("left_shoulder", "left_elbow"),), "forward"),
+    "left_elbow": ((("left_elbow", "left_wrist"),), "forward"),
+    "left_wrist": ((("left_wrist", "left_hand"), ("left_elbow", "left_wrist")), "forward"),
+    "left_hand": ((("left_wrist", "left_hand"), ("left_elbow", "left_wrist")), "forward"),
+}
+for _k in [k for k in _SEGMENTS if k.startswith("left_")]:
+    _pairs, _second = _SEGMENTS[_k]
+    _SEGMENTS["right_" + _k[5:]] = (tuple(p if p == "up" else tuple(n.replace("left_", "right_") for n in p)
+                                          for p in _pairs), _second)  # fmt: skip
+
+
+def _frame_from_axes(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
+    """Columns: unit primary, secondary made orthogonal to it, their cross product."""
+    p = primary / np.linalg.norm(primary)
+    s = secondary - (secondary @ p) * p
+    s = s / np.linalg.norm(s)
+    return np.stack([p, s, np.cross(p, s)], axis=1)
+
+
+def _aligned_reference(ref_pos: np.ndarray, ref_rot: np.ndarray, names: list[str], pmap, rmap) -> np.ndarray:
+    """(24, 3, 3) ``smpl_reference`` from a standing (or T-) reference pose of the BVH (positions (J, 3), rotations
+    (J, 3, 3), BVH frame, y up): each SMPL joint's global rotation at that pose is the one that turns its SMPL
+    rest-pose segment onto the BVH segment (``_SEGMENTS``) and SMPL's body axes (left +x, forward +z) onto the
+    BVH body's (left from the hips or the shoulders, forward = left x up); bone twist is assumed neutral there."""
+    from seeme_ros.body.skeleton import JOINT_INDEX, REST_JOINT_FRACTIONS
+
+    q = {j: ref_pos[names.index(b)] for j, b in pmap.items() if b}
+    up = np.array([0.0, 1.0, 0.0])
+
+    def left(a: str, b: str) -> np.ndarray:
+        v = q[a] - q[b]
+        return v - (v @ up) * up
+
+    lefts = {"hips": left("left_hip", "right_hip"), "shoulders": left("left_shoulder", "right_shoulder")}
+    lefts["forward"] = np.cross(lefts["shoulders"], up)  # the second axis of sideways segments: forward
+    smpl_second = {"hips": np.array([1.0, 0, 0]), "shoulders": np.array([1.0, 0, 0]), "forward": np.array([0, 0, 1.0])}
+    out = np.zeros((NUM_JOINTS, 3, 3))
+    for j, name in enumerate(JOINT_NAMES):
+        pairs, second = _SEGMENTS[name]
+        pair = next((p for p in pairs if p == "up" or (p[0] in q and p[1] in q)), None)
+        if pair is None:
+            raise BvhError(f"no position targets for the segment of {name} (tried {pairs})")
+        if pair == "up":
+            d_bvh, d_smpl = up, up
+        else:
+            d_bvh = q[pair[1]] - q[pair[0]]
+            d_smpl = REST_JOINT_FRACTIONS[JOINT_INDEX[pair[1]]] - REST_JOINT_FRACTIONS[JOINT_INDEX[pair[0]]]
+        g = _frame_from_axes(d_bvh, lefts[second]) @ _frame_from_axes(d_smpl, smpl_second[second]).T
+        out[j] = g.T @ ref_rot[names.index(rmap[name])]
+    return out
+
+
+def _pose_is_smpl_tpose(pos: np.ndarray, names: list[str], pmap, tol_deg: float = 20.0) -> bool:
+    """Whether a BVH pose (J, 3), BVH frame, is SMPL's rest T-pose up to ``tol_deg`` per segment: trunk up (+y),
+    legs down, arms out along +-x (the body's left at +x), feet forward (+z)."""
+    q = {j: pos[names.index(b)] for j, b in pmap.items() if b}
+    want = {("pelvis", "neck"): (0, 1, 0), ("left_hip", "left_knee"): (0, -1, 0),
+            ("right_hip", "right_knee"): (0, -1, 0), ("left_knee", "left_ankle"): (0, -1, 0),
+            ("right_knee", "right_ankle"): (0, -1, 0), ("left_shoulder", "left_elbow"): (1, 0, 0),
+            ("right_shoulder", "right_elbow"): (-1, 0, 0), ("left_elbow", "left_wrist"): (1, 0, 0),
+            ("right_elbow", "right_wrist"): (-1, 0, 0), ("right_hip", "left_hip"): (1, 0, 0)}  # fmt: skip
+    cos = math.cos(math.radians(tol_deg))
+    for (a, b), d in want.items():
+        if a not in q or b not in q:
+            return False
+        v = q[b] - q[a]
+        if v @ np.asarray(d, float) < cos * np.linalg.norm(v):
+            return False
+    toes = [q[f"{s}_foot"] - q[f"{s}_ankle"] for s in ("left", "right") if f"{s}_foot" in q and f"{s}_ankle" in q]
+    return all(t[2] > abs(t[0]) for t in toes)
+
+
+def _pose_is_upright(pos: np.ndarray, names: list[str], pmap, tol_deg: float = 30.0) -> bool:
+    q = {j: pos[names.index(b)] for j, b in pmap.items() if b}
+    cos = math.cos(math.radians(tol_deg))
+    for a, b, sign in (("pelvis", "neck", 1), ("left_hip", "left_ankle", -1), ("right_hip", "right_ankle", -1)):
+        v = q[b] - q[a]
+        if sign * v[1] < cos * np.linalg.norm(v):
+            return False
+    return True
+
+
+def _standing_frame(pos: np.ndarray, names: list[str], pmap) -> int:
+    """The motion frame (of (T, J, 3), BVH frame) where the body stands most upright: largest head-above-ankles
+    height relative to the body's vertical chain lengths."""
+    i = {j: names.index(b) for j, b in pmap.items() if b}
+    top = i.get("head", i.get("neck"))
+    low = np.minimum(pos[:, i["left_ankle"], 1], pos[:, i["right_ankle"], 1])
+    return int(np.argmax(pos[:, top, 1] - low))
+
+
+def rest_height(bvh: Bvh, scale: float = CMU_SCALE, family: SkeletonFamily | None = None) -> float:
+    """Standing height (m) of the BVH body: rest-pose head top (end site above the head) to the lowest foot point.
+
+    The rest pose is y up. No sole thickness is added: a BVH foot end site marks the toe tip at the sole.
+    """
+    fam = family or detect_family(bvh.names, bvh.source)
+    rest = bvh.rest_positions()
+    top = next((n for n in fam.head_top if n in bvh.names), None)
+    feet = [n for n in fam.feet if n in bvh.names]
+    if top is None or not feet:
+        tops = "/".join(fam.head_top) or f"none in the {fam.name} family"
+        raise BvhError(f"{bvh.source}: needs a head top end site ({tops}) and foot joints to measure the height")
+    low = min(rest[bvh.index(n), 1] for n in feet)
+    return float((rest[bvh.index(top), 1] - low) * scale)
+
+
+def bone_length_height(positions: np.ndarray, names: list[str], pmap) -> float:
+    """Body height (file units) of the built-in skeleton whose bones best match the BVH's: least squares over the
+    segments between position targets (each targeted SMPL joint to its nearest targeted ancestor) of the median
+    BVH length (positions (T, J, 3), any frame) against the built-in length per metre of height."""
+    from seeme_ros.body.skeleton import REST_JOINT_FRACTIONS
+
+    num = den = 0.0
+    for j in range(1, NUM_JOINTS):
+        if not pmap.get(JOINT_NAMES[j]):
+            continue
+        a = PARENTS[j]
+        while a >= 0 and not pmap.get(JOINT_NAMES[a]):
+            a = PARENTS[a]
+        if a < 0:
+            continue
+        length = float(np.median(np.linalg.norm(positions[:, names.index(pmap[JOINT_NAMES[j]])]
+                                                - positions[:, names.index(pmap[JOINT_NAMES[a]])], axis=-1)))
+        f = float(np.linalg.norm(REST_JOINT_FRACTIONS[j] - REST_JOINT_FRACTIONS[a]))
+        num += length * f
+        den += f * f
+    if den <= 0:
+        raise BvhError("no bone between two position targets: cannot size the body")
+    return num / den
+
+
 def bvh_to_world(
-    bvh: Bvh, scale: float = CMU_SCALE, fps: float = 30.0, tpose_frame: int | None = 0
-) -> BvhMotion:
+    bvh: Bvh, scale: float | str | None = None, fps: float = 30.0, tpose_frame: int | None | str = "auto",
+    family: SkeletonFamily | str | None = None,
+) -> BvhMotion:  # fmt: skip
     """Global joints of a BVH in the z-up world (metres), resampled to ``fps``.
 
+    scale: metres per file unit, a unit name of ``UNITS``, or None to infer the units from the body's height
+    (``infer_scale``). family: a ``SkeletonFamily`` (or its name); None detects it from the joint names.
     tpose_frame: index of a calibration T-pose frame (CMU: 0) that is removed from the motion and used as the rest
-    reference of the retargeting; None keeps every frame and uses the hierarchy's zero-rotation rest pose.
+    reference of the retargeting; "auto" detects one (``detect_tpose_frame``); None keeps every frame.
+
+    Rest reference (what "zero rotation" of every SMPL joint corresponds to): the T-pose frame when there is one and
+    it is SMPL's T-pose (``reference="tpose frame"``), else the hierarchy's rest pose (all rotations zero, from the
+    offsets) if it is that T-pose (``"rest pose"``); otherwise the joint orientations are aligned segment by segment
+    (``_aligned_reference``) on the T-pose frame, on the rest pose if it stands upright (an A-pose, another
+    heading), or on the motion frame where the body stands most upright (``"aligned on frame k"``; Bandai, whose
+    bones run along local x).
     """
+    fam = family if isinstance(family, SkeletonFamily) else (
+        FAMILY_BY_NAME[family] if family else detect_family(bvh.names, bvh.source))  # fmt: skip
+    try:
+        pmap, rmap = fam.maps(bvh.names)
+    except BvhError as exc:
+        raise BvhError(f"{bvh.source or 'BVH'}: {exc}") from None
+    if tpose_frame == "auto":
+        tpose_frame = detect_tpose_frame(bvh)
     pos, rot = bvh.forward()
+    names = list(bvh.names)
+    rest_pos = bvh.rest_positions()
+    eye = np.broadcast_to(np.eye(3), rot.shape[1:]).copy()
+    smpl_ref = None
     if tpose_frame is not None:
         if not 0 <= tpose_frame < bvh.num_frames:
             raise BvhError(f"{bvh.source}: T-pose frame {tpose_frame} outside 0..{bvh.num_frames - 1}")
-        ref_rot = rot[tpose_frame]
+        ref_pos, ref_rot = pos[tpose_frame], rot[tpose_frame]
         keep = np.ones(bvh.num_frames, bool)
         keep[tpose_frame] = False
         pos, rot = pos[keep], rot[keep]
+        reference = "tpose frame"
+        if not _pose_is_smpl_tpose(ref_pos, names, pmap):
+            smpl_ref = _aligned_reference(ref_pos, ref_rot, names, pmap, rmap)
+            reference = "aligned on the tpose frame"
+    elif _pose_is_smpl_tpose(rest_pos, names, pmap):
+        ref_rot, reference = eye, "rest pose"
+    elif _pose_is_upright(rest_pos, names, pmap):
+        ref_rot, reference = eye, "aligned on the rest pose"
+        smpl_ref = _aligned_reference(rest_pos, eye, names, pmap, rmap)
     else:
-        ref_rot = np.broadcast_to(np.eye(3), rot.shape[1:]).copy()
+        k = _standing_frame(pos, names, pmap)
+        ref_rot, reference = eye, f"aligned on frame {k}"
+        smpl_ref = _aligned_reference(pos[k], rot[k], names, pmap, rmap)
     if pos.shape[0] < 2:
         raise BvhError(f"{bvh.source}: needs at least 2 motion frames, has {pos.shape[0]}")
+    # body height in file units: measured head top to sole in a T-pose / upright rest pose when the family marks the
+    # head top, else fitted to the bone lengths
+    top = next((n for n in fam.head_top if n in names), None)
+    if top is not None and (reference in ("tpose frame", "rest pose") or reference == "aligned on the rest pose"):
+        height_units, height_source = rest_height(bvh, 1.0, fam), "head top"
+    else:
+        height_units, height_source = bone_length_height(pos, names, pmap), "bone lengths"
+    if isinstance(scale, (int, float)) and not isinstance(scale, bool):
+        m_per_unit, units = float(scale), f"{float(scale):g} m/unit"
+    else:
+        m_per_unit, units = infer_scale(height_units, scale, bvh.source)
     M = Y_UP_TO_Z_UP
-    pos_w = np.einsum("ij,tkj->tki", M, pos) * scale
+    pos_w = np.einsum("ij,tkj->tki", M, pos) * m_per_unit
     rot_w = M @ rot
     t_in = np.arange(pos.shape[0]) * bvh.frame_time
     t_out = resample_times(pos.shape[0], bvh.fps, fps)
     pos_w = _resample_positions(pos_w, t_in, t_out)
     rot_w = _resample_rotations(rot_w, t_in, t_out)
-    return BvhMotion(list(bvh.names), float(fps), pos_w, rot_w, ref_rot, rest_height(bvh, scale), bvh.source)
-
-
-def rest_height(bvh: Bvh, scale: float = CMU_SCALE) -> float:
-    """Standing height (m) of the BVH body: rest-pose head top (end site above the head) to the lowest foot point.
-
-    The rest pose is y up. No sole thickness is added: a BVH foot end site marks the toe tip at the sole.
-    """
-    rest = bvh.rest_positions()
-    top = next((n for n in _HEAD_TOP if n in bvh.names), None)
-    feet = [n for n in _FOOT_POINTS if n in bvh.names]
-    if top is None or not feet:
-        raise BvhError(f"{bvh.source}: needs a head joint ({'/'.join(_HEAD_TOP)}) and foot joints to measure height")
-    low = min(rest[bvh.index(n), 1] for n in feet)
-    return float((rest[bvh.index(top), 1] - low) * scale)
+    return BvhMotion(names, float(fps), pos_w, rot_w, ref_rot, float(height_units * m_per_unit), bvh.source,
+                     smpl_reference=smpl_ref, family=fam.name, scale=m_per_unit, units=units, reference=reference,
+                     height_source=height_source)  # fmt: skip
 
 
 # ---- retargeting -------------------------------------------------------------------------------------------------
@@ -376,7 +706,8 @@ def _initial_rotations(motion: BvhMotion, rotation_map: dict[str, str]) -> np.nd
     out = np.zeros((motion.positions.shape[0], NUM_JOINTS, 3, 3))
     for j, name in enumerate(JOINT_NAMES):
         b = motion.index(rotation_map[name])
-        out[:, j] = motion.rotations[:, b] @ motion.reference_rotations[b].T
+        ref = motion.reference_rotations[b] if motion.smpl_reference is None else motion.smpl_reference[j]
+        out[:, j] = motion.rotations[:, b] @ ref.T
     return out
 
 
@@ -492,29 +823,22 @@ class BvhPerson:
     fit: RetargetResult
 
 
-def joint_maps(names) -> tuple[dict[str, str | None], dict[str, str]]:
-    """(position map, rotation map) for a BVH's joint names: SMPL joint names map to themselves when all 24 are
-    present, otherwise the CMU names are required."""
-    names = set(names)
-    if all(n in names for n in JOINT_NAMES):
-        return dict(SMPL_IDENTITY_MAP), dict(SMPL_IDENTITY_MAP)
-    needed = {v for v in CMU_POSITION_MAP.values() if v} | set(CMU_ROTATION_MAP.values())
-    missing = sorted(needed - names)
-    if missing:
-        raise BvhError(f"BVH joints are neither the SMPL names nor CMU-style names: missing {missing}")
-    return dict(CMU_POSITION_MAP), dict(CMU_ROTATION_MAP)
+def joint_maps(names, family: SkeletonFamily | str | None = None) -> tuple[dict[str, str | None], dict[str, str]]:
+    """(position map, rotation map) for a BVH's joint names, from its skeleton family (``detect_family``)."""
+    fam = family if isinstance(family, SkeletonFamily) else (
+        FAMILY_BY_NAME[family] if family else detect_family(names))  # fmt: skip
+    return fam.maps(names)
 
 
 def load_bvh_person(
-    path, fps: float = 30.0, scale: float = CMU_SCALE, tpose_frame: int | None = 0, iterations: int = 150
-) -> BvhPerson:
-    """Read, convert and retarget one BVH file (CMU or SMPL joint names, see ``joint_maps``)."""
+    path, fps: float = 30.0, scale: float | str | None = None, tpose_frame: int | None | str = "auto",
+    iterations: int = 150, family: SkeletonFamily | str | None = None,
+) -> BvhPerson:  # fmt: skip
+    """Read, convert and retarget one BVH file: skeleton family, units and rest reference as in ``bvh_to_world``
+    (by default all detected)."""
     bvh = read_bvh(path)
-    try:
-        pmap, rmap = joint_maps(bvh.names)
-    except BvhError as exc:
-        raise BvhError(f"{path}: {exc}") from None
-    motion = bvh_to_world(bvh, scale=scale, fps=fps, tpose_frame=tpose_frame)
+    motion = bvh_to_world(bvh, scale=scale, fps=fps, tpose_frame=tpose_frame, family=family)
+    pmap, rmap = joint_maps(bvh.names, motion.family)
     return BvhPerson(Path(path).stem, motion, retarget(motion, position_map=pmap, rotation_map=rmap,
                                                        iterations=iterations))
 
@@ -562,8 +886,8 @@ class BvhPair:
         return len(self.wearer)
 
 
-def load_bvh_pair(path_a, path_b, wearer: str = "B", fps: float = 30.0, scale: float = CMU_SCALE,
-                  tpose_frame: int | None = 0, iterations: int = 150, floor_spacing: float = 0.05,
+def load_bvh_pair(path_a, path_b, wearer: str = "B", fps: float = 30.0, scale: float | str | None = None,
+                  tpose_frame: int | None | str = "auto", iterations: int = 150, floor_spacing: float = 0.05,
                   floor_margin: float = 4.0) -> BvhPair:  # fmt: skip
     """Two BVH files sharing one world frame -> an episode with ``wearer`` ("A" or "B") wearing the headset.
 
