@@ -1,10 +1,12 @@
-"""seeme-convert: write evaluation bags (node inputs + /wearer/ground_truth) from EgoBody, a BVH pair or synthetic data.
+"""seeme-convert: write evaluation bags (node inputs + /wearer/ground_truth) from EgoBody, a BVH pair or synthetic data;
+convert a BVH motion dataset into the real-motion cache.
 
 ``seeme-eval --bag`` on them gives the numbers ``seeme-eval`` gives on the source itself.
 
   seeme-convert egobody ROOT --split test --out DIR [--images]   one bag per recording (EgoBody access: its authors)
   seeme-convert bvh A.bvh B.bvh --wearer B --out DIR             one bag, flat-floor scene
   seeme-convert synthetic --split test --sequences N --seed S --out DIR
+  seeme-convert bvh-dir DIR [--out CACHE] [--workers 2]          every BVH under DIR -> the motion cache (once)
 
 Topics and conventions: ``seeme_ros/eval/bagio.py`` (and the README). Bags are MCAP by default (--storage sqlite3).
 """
@@ -17,7 +19,7 @@ from pathlib import Path
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="seeme-convert", description=__doc__.splitlines()[0],
+    p = argparse.ArgumentParser(prog="seeme-convert", description=" ".join(__doc__.splitlines()[:2]),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     sub = p.add_subparsers(dest="source", required=True)
     common = argparse.ArgumentParser(add_help=False)
@@ -44,7 +46,53 @@ def parse_args(argv=None) -> argparse.Namespace:
     s.add_argument("--sequences", type=int, default=2)
     s.add_argument("--interactee", default="noisy", choices=("noisy", "clean"))
     s.add_argument("--seed", type=int, default=0, help="seed of the interactee noise (as seeme-eval --seed)")
+    d = sub.add_parser("bvh-dir", help="BVH dataset folder -> real-motion cache (data/motion_cache.py)")
+    d.add_argument("dir", help="dataset folder; every *.bvh below it is converted")
+    d.add_argument("--out", help="cache root (default: $XDG_CACHE_HOME/seeme_ros/motion or ~/.cache/seeme_ros/motion)")
+    d.add_argument("--dataset", help="dataset name of every clip (default: from the skeleton family); picks the "
+                                     "licence recorded in the clips (config/data/real_motion.yaml)")  # fmt: skip
+    d.add_argument("--config", default="data/real_motion", help="real-motion config (fps, residual threshold, ...)")
+    d.add_argument("--workers", type=int, help="conversion processes (default: the config's)")
+    d.add_argument("--units", default="auto", help="file units: auto (from the body height), m, cm, mm, inch, cmu, "
+                                                   "or metres per unit")  # fmt: skip
+    d.add_argument("--threshold-mm", type=float, help="reject clips with a larger mean IK residual (default: config)")
+    d.add_argument("--limit", type=int, help="only the first N files (sorted by path)")
+    d.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
+
+
+def _units(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return None if text == "auto" else text
+
+
+def bvh_dir(args) -> int:
+    import dataclasses
+    import json
+
+    from seeme_ros.config import ConfigError
+    from seeme_ros.data import motion_cache as mc
+    from seeme_ros.data.bvh import UNITS
+
+    units = _units(args.units)
+    if isinstance(units, str) and units not in UNITS:
+        print(f"seeme-convert: unknown --units {args.units!r} (auto, {', '.join(UNITS)} or a number)", file=sys.stderr)
+        return 2
+    try:
+        cfg = mc.load_config(args.config)
+        if args.threshold_mm is not None:
+            cfg = dataclasses.replace(cfg, residual_threshold_mm=float(args.threshold_mm))
+        summary = mc.convert_dir(args.dir, args.out, cfg, dataset=args.dataset, workers=args.workers, units=units,
+                                 progress=not args.no_progress, limit=args.limit)  # fmt: skip
+    except (ConfigError, mc.CacheError, FileNotFoundError, NotADirectoryError) as exc:
+        print(f"seeme-convert: {exc}", file=sys.stderr)
+        return 2
+    for cid, reason in sorted(summary["rejected"].items()):
+        print(f"seeme-convert: skipped {cid}: {reason}")
+    print("seeme-convert: " + json.dumps({k: v for k, v in summary.items() if k != "rejected"}))
+    return 0
 
 
 def _target(out: Path, name: str, overwrite: bool) -> Path:
@@ -70,6 +118,8 @@ def _read_rgb(path: Path):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.source == "bvh-dir":
+        return bvh_dir(args)
     from seeme_ros.data.bvh import BvhError
     from seeme_ros.data.egobody import EgoBodyError
     from seeme_ros.eval import inputs as ei

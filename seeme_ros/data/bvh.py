@@ -368,7 +368,7 @@ def parse_bvh(text: str, source: str = "") -> Bvh:
     if len(rows) != n_frames:
         raise BvhError(f"{where}: 'Frames: {n_frames}' but {len(rows)} motion lines")
     try:
-        motion = np.array([[float(x) for x in r] for r in rows], np.float64).reshape(n_frames, -1)
+        motion = np.array([[float(x) for x in r] for r in rows], np.float64).reshape(n_frames, -1 if n_frames else n_ch)
     except ValueError:
         bad = next(k for k, r in enumerate(rows) if len(r) != n_ch or not _numeric(r))
         raise BvhError(f"{where}: motion line {bad} is not {n_ch} numbers") from None
