@@ -1,5 +1,6 @@
 """BVH importer: parsing, forward kinematics, world frame, resampling, IK retargeting, two-person pairs."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -172,3 +173,48 @@ def test_capture_glitch_is_dropped_not_followed():
     assert fit.masked_targets >= 1
     assert np.linalg.norm(fit.joints[k, foot] - want[k, foot]) < 0.03  # the fit did not
     assert fit.residual_mm < 2.0
+
+
+def _facing_and_bearing(m: bvh.BvhMotion, other: bvh.BvhMotion):
+    """Per frame, from the BVH joint positions alone (no IK): the body's facing (hip line x up, horizontal unit) and
+    the horizontal unit direction to the other person's Hips."""
+    hips = m.positions[:, m.index("LeftUpLeg")] - m.positions[:, m.index("RightUpLeg")]
+    fwd = np.cross(hips, [0.0, 0.0, 1.0])
+    fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
+    d = other.positions[:, 0] - m.positions[:, 0]
+    d[:, 2] = 0.0
+    return fwd, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@pytest.mark.skipif(not CMU.is_dir(), reason="CMU clips live in /work/shared/data/cmu-interaction (not in the repo)")
+def test_cmu_squat_pair_stands_side_by_side_so_the_interactee_is_mostly_out_of_view():
+    """Issue 10 item 7: on 22_14 + 23_14 the simulated EgoHMR feed drops most interactee frames. Not a bug: the two
+    stand side by side facing the same way (1.2 m apart), so the other person is ~80-90 deg off each one's facing,
+    far outside a 64 deg headset view; the drops follow the geometry of the headset pose, which follows the BVH."""
+    torch.set_num_threads(1)
+    a = bvh.bvh_to_world(bvh.read_bvh(CMU / "22_14.bvh"))
+    b = bvh.bvh_to_world(bvh.read_bvh(CMU / "23_14.bvh"))
+    fa, da = _facing_and_bearing(a, b)
+    fb, db = _facing_and_bearing(b, a)
+    assert np.median(np.sum(fa * fb, 1)) > 0.9  # same direction, not face to face
+    for f, d in ((fa, da), (fb, db)):
+        assert np.median(np.degrees(np.arccos(np.clip(np.sum(f * d, 1), -1, 1)))) > 70.0  # the other is to the side
+
+    from seeme_ros.data import synthetic
+
+    pair = bvh.load_bvh_pair(CMU / "22_14.bvh", CMU / "23_14.bvh", wearer="B")
+    # the headset's heading is the BVH head's: its forward (SMPL head local +z) against the BVH Head joint's forward
+    _, rw = fk.sequence_joints(pair.wearer)
+    h = b.index("Head")
+    bvh_head_fwd = (b.rotations[:, h] @ b.reference_rotations[h].T)[:, :, 2]
+    cos = np.sum(rw[:, 15, :2, 2] * bvh_head_fwd[:, :2], 1) / np.linalg.norm(rw[:, 15, :2, 2], axis=1) / np.linalg.norm(
+        bvh_head_fwd[:, :2], axis=1)
+    assert np.median(cos) > np.cos(np.radians(10))
+    cfg = synthetic.default_config().noise
+    _, valid = synthetic.noisy_interactee(pair.interactee, np.random.default_rng(0), dataclasses.replace(
+        cfg, dropout_rate_hz=0.0), camera_pos=pair.camera_pos, camera_quat=pair.camera_quat)
+    rc = rotations.np_quat_xyzw_to_mat(pair.camera_quat.astype(np.float64))
+    local = np.einsum("tji,tj->ti", rc, pair.interactee.transl - pair.camera_pos)
+    in_view = (local[:, 0] > 0) & (np.abs(np.degrees(np.arctan2(local[:, 1], local[:, 0]))) < cfg.fov_deg / 2)
+    np.testing.assert_array_equal(valid, in_view)  # drops are exactly the frames the pelvis is outside the view
+    assert 140 <= int((~valid).sum()) <= 170 and len(valid) == 177  # B glances at A now and then
