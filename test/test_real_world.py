@@ -1,0 +1,96 @@
+"""Social world of real motion: synthetic episodes whose standing stretches are real clips (real samples)."""
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from seeme_ros.body import fk, frames, rotations
+from seeme_ros.data import bvh, real_world, synthetic
+from seeme_ros.data import motion_cache as mc
+
+REAL = Path("/work/shared/data/real-motion")
+pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason="real-motion samples live in /work/shared/data/real-motion")
+SEED = 3  # approach + conversation: both people stand and talk for most of the episode
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A motion cache of real samples: ReActIdle 003 (cut to 13 s) and two Bandai gestures (respond, call)."""
+    torch.set_num_threads(1)
+    tmp = tmp_path_factory.mktemp("rw")
+    src = tmp / "src"
+    src.mkdir()
+    lines = (REAL / "reactidle" / "003_genuine.bvh").read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("Frames:"))
+    lines[k] = "Frames: 320"
+    (src / "003_genuine.bvh").write_text("\n".join(lines[: k + 2 + 320]) + "\n")
+    for name in ("respond", "call"):
+        shutil.copy(REAL / "bandai" / f"dataset-1_{name}_normal_001.bvh", src)
+    cfg = dataclasses.replace(mc.load_config(), ik_iterations=25, held_out=[])
+    mc.convert_dir(src, tmp / "cache", cfg, workers=1, progress=False)
+    return tmp / "cache", cfg
+
+
+def test_library_reads_the_cache_by_kind(cache):
+    root, cfg = cache
+    lib = real_world.ClipLibrary.from_cache(root, "train", cfg)
+    assert lib.count("idle") == 1 and lib.count("gesture") == 2
+    assert real_world.ClipLibrary.from_cache(root, "held_out", cfg).clips == []
+
+
+def test_standing_people_move_with_real_clips_and_keep_the_coupling(cache):
+    root, cfg = cache
+    lib = real_world.ClipLibrary.from_cache(root, "train", cfg)
+    ep0 = synthetic.generate_episode(SEED)
+    ep = real_world.real_motion_episode(SEED, lib)
+    real = ep.frame_labels["real_motion"]
+    assert real.shape == (ep.num_frames, 2) and real[:, 0].sum() > 60 and real[:, 1].sum() > 60
+    clips = {c.clip: c for c in lib.clips}
+    people = {"wearer": ep.wearer, "interactee": ep.interactee}
+    n_checked = 0
+    for seg in (s for s in ep.segments if s.label.startswith("real:")):
+        cid, start = seg.label[5:].rsplit("@", 1)
+        k = 0 if seg.actor == "wearer" else 1
+        t = np.arange(seg.start, seg.stop)[real[seg.start:seg.stop, k]]
+        want = clips[cid].seq.body_pose[int(start) + t - seg.start]
+        np.testing.assert_array_equal(people[seg.actor].body_pose[t], want)  # the body motion is the real one
+        n_checked += t.size
+    assert n_checked == real.sum()
+    # procedural where no real clip plays (walking in the approach): unchanged
+    walk = ep.frame_labels["walking"][:, 0]
+    np.testing.assert_array_equal(ep.wearer.body_pose[walk], ep0.wearer.body_pose[walk])
+    # coupling from the synthetic plan: distance and facing kept, feet on the room's floor
+    j0, r0 = fk.sequence_joints(ep0.wearer)
+    i0, q0 = fk.sequence_joints(ep0.interactee)
+    j1, r1 = fk.sequence_joints(ep.wearer)
+    i1, q1 = fk.sequence_joints(ep.interactee)
+    both = real.all(1)
+    d0 = np.linalg.norm(j0[:, 0, :2] - i0[:, 0, :2], axis=1)
+    d1 = np.linalg.norm(j1[:, 0, :2] - i1[:, 0, :2], axis=1)
+    assert both.sum() > 30 and np.abs(d1 - d0)[both].max() < 0.12
+    for a, b in ((r0, r1), (q0, q1)):
+        cos = np.sum(a[both, 0, :2, 2] * b[both, 0, :2, 2], 1) / np.linalg.norm(a[both, 0, :2, 2], axis=1) / \
+            np.linalg.norm(b[both, 0, :2, 2], axis=1)
+        assert np.median(cos) > np.cos(np.radians(20))
+    assert bvh.floor_height(j1[real[:, 0]], 1.7) == pytest.approx(ep.room.floor_z, abs=0.04)
+    # the headset rides on the new head, with the synthetic tracking jitter
+    p, q = frames.headset_pose_from_head(j1[:, 15], r1[:, 15])
+    assert np.abs(ep.camera_pos - p).max() < 0.02
+    rel = np.swapaxes(rotations.np_quat_xyzw_to_mat(q), -1, -2) @ rotations.np_quat_xyzw_to_mat(
+        ep.camera_quat.astype(np.float64))
+    assert np.degrees(np.linalg.norm(rotations.np_mat_to_aa(rel), axis=-1)).max() < 3.0
+    again = real_world.real_motion_episode(SEED, lib)  # deterministic
+    np.testing.assert_array_equal(again.wearer.body_pose, ep.wearer.body_pose)
+    np.testing.assert_array_equal(again.camera_quat, ep.camera_quat)
+
+
+def test_without_clips_the_episode_stays_procedural():
+    ep0 = synthetic.generate_episode(SEED)
+    ep = real_world.real_motion_episode(SEED, real_world.ClipLibrary([]))
+    assert not ep.frame_labels["real_motion"].any()
+    np.testing.assert_array_equal(ep.wearer.body_pose, ep0.wearer.body_pose)
+    np.testing.assert_allclose(ep.camera_pos, ep0.camera_pos, atol=1e-5)
