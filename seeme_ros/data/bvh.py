@@ -1,25 +1,39 @@
 """BVH motion capture -> SMPL-24 on the built-in skeleton (retargeting by inverse kinematics), and two-person pairs.
 
-Pipeline for one BVH file (CMU-style joint names, e.g. the CMU Graphics Lab database's cgspeed conversion):
+Pipeline for one BVH file:
 
+0. Skeleton family, recognised by joint names (``FAMILIES``, ``detect_family``): SMPL names, CMU cgspeed (Hips,
+   LeftUpLeg, ..., Spine1, Neck1), Bandai (joint_Root > Hips > Spine > Chest > Neck > Head, UpperLeg_L, ...), Blender
+   / Rigify as in ReActIdle (pelvis, spine, spine.001, neck, face, thigh.L, ...; wrists and toes from end sites) and
+   the Daz-style CMU conversion (hip, abdomen, chest, lThigh, lShin, lShldr, ...). A file that fits none is rejected
+   with the joints the closest family lacks. The family gives the maps from SMPL joints to BVH joints (position
+   targets and rotations).
 1. ``read_bvh``: hierarchy (joints, end sites, offsets, channels) and the motion table. Rotation channels compose in
-   the order they are listed (``Zrotation Yrotation Xrotation``: R = Rz Ry Rx, degrees); position channels replace the
-   joint's offset; a child's position is its parent's position plus the parent's global rotation times its offset.
+   the order they are listed (``Zrotation Yrotation Xrotation``: R = Rz Ry Rx, degrees); position channels, on any
+   joint (Bandai: all of them), replace the joint's offset; a child's position is its parent's position plus the
+   parent's global rotation times its offset.
 2. ``Bvh.forward``: global joint positions and rotations per frame, in the file's frame and units.
-3. World frame: BVH is y up; REP 103 is z up: ``(x, y, z) -> (x, -z, y)``, times ``scale`` (CMU: 0.0254 / 0.45 m per
-   unit). A calibration T-pose frame (CMU: frame 0) is dropped from the motion but used as the rest reference.
-4. Resampling to ``fps`` (30): joint positions linearly, rotations by SLERP.
-5. Retargeting (``retarget``): every SMPL joint takes the orientation of its BVH counterpart relative to the T-pose
-   (``G_smpl = M R_bvh(t) R_bvh(tpose)^T``, which is exact when the T-pose matches SMPL's rest T-pose) as the initial
-   guess; then the joint rotations and the root translation are fitted to the BVH joint positions with L-BFGS on
-   ``body.fk.BuiltinSkeleton`` (body height from the BVH: rest-pose head top to sole), with a weak pull towards the
-   initial rotations (it fixes bone twist, which positions do not determine, and the head orientation, which the
-   headset pose depends on) and a temporal smoothness term. The residual (mm, per joint and overall) is reported: the
-   built-in skeleton has fixed proportions, so a BVH skeleton with other proportions cannot be matched exactly.
+3. Rest reference and size (``bvh_to_world``): a calibration T-pose frame (CMU: frame 0; ``detect_tpose_frame``) is
+   dropped from the motion and used as the rest reference; without one, the hierarchy's rest pose (all rotations
+   zero, from the offsets) when it is SMPL's T-pose, else the joint orientations are aligned segment by segment on
+   an upright rest pose or on the most upright motion frame (Bandai, whose bones run along local x). Body height:
+   head top to sole in the rest pose when the family marks the head top (CMU, SMPL, Daz), else fitted to the bone
+   lengths. Units (``infer_scale``): the one of m, cm, mm, inch, CMU (0.0254 / 0.45 m) that makes that height a
+   person's; ``scale`` overrides.
+4. World frame: BVH is y up; REP 103 is z up: ``(x, y, z) -> (x, -z, y)``, times the scale.
+5. Resampling to ``fps`` (30): joint positions linearly, rotations by SLERP.
+6. Retargeting (``retarget``): every SMPL joint takes the orientation of its BVH counterpart relative to the rest
+   reference (``G_smpl = M R_bvh(t) R_ref^T``, which is exact when the reference matches SMPL's rest T-pose) as the
+   initial guess; then the joint rotations and the root translation are fitted to the BVH joint positions with
+   L-BFGS on ``body.fk.BuiltinSkeleton``, with a weak pull towards the initial rotations (it fixes bone twist, which
+   positions do not determine, and the head orientation, which the headset pose depends on) and a temporal
+   smoothness term. The residual (mm, per joint and overall) is reported: the built-in skeleton has fixed
+   proportions, so a BVH skeleton with other proportions cannot be matched exactly.
 
 ``load_bvh_pair`` turns two BVH files that share one world frame (a two-person capture) into an evaluation episode:
 both bodies on a common floor at z = 0, the wearer's headset pose from the wearer's fitted head joint
-(``body.frames.headset_pose_from_head``) and a flat-floor scene cloud.
+(``body.frames.headset_pose_from_head``) and a flat-floor scene cloud. Whole datasets are converted once into a cache
+by ``data.motion_cache`` (``seeme-convert bvh-dir``).
 """
 
 from __future__ import annotations
