@@ -72,10 +72,10 @@ def test_reactidle_file_imports_with_rest_pose_reference():
     assert bvh.detect_tpose_frame(b) is None
     assert b.num_frames == 918 and b.fps == pytest.approx(24.0, abs=1e-3)
     assert len(bvh.resample_times(918, b.fps, 30.0)) == 1147  # 38.2 s at 30 fps
-    b.motion = b.motion[:240]  # the first 10 s are enough for the fit (and keep the test fast)
+    b.motion = b.motion[:150]  # the first 6 s are enough for the fit (and keep the test fast)
     m = bvh.bvh_to_world(b, fps=30.0)
     assert (m.family, m.units, m.reference) == ("rigify", "m", "rest pose")
-    assert m.positions.shape[0] == len(bvh.resample_times(240, b.fps, 30.0))
+    assert m.positions.shape[0] == len(bvh.resample_times(150, b.fps, 30.0))
     pmap, rmap = bvh.joint_maps(b.names)
     person = bvh.BvhPerson("003_genuine", m, bvh.retarget(m, position_map=pmap, rotation_map=rmap))
     _plausible(person, max_residual=35.0)
