@@ -473,8 +473,10 @@ _SEGMENTS: dict[str, tuple[tuple, str]] = {
     "spine1": ((("spine1", "spine3"), ("spine1", "neck"), ("pelvis", "neck")), "hips"),
     "spine2": ((("spine2", "neck"), ("spine1", "neck"), ("pelvis", "neck")), "shoulders"),
     "spine3": ((("spine3", "neck"), ("spine2", "neck"), ("spine1", "neck"), ("pelvis", "neck")), "shoulders"),
-    "neck": (("up",), "shoulders"),
-    "head": (("up",), "shoulders"),
+    # neck and head: the BVH's neck-to-head bone is taken as vertical in SMPL's rest pose (within 6 deg in Bandai's
+    # "normal" style at the reference frame), so a head bowed at the reference frame (elderly styles) stays bowed
+    "neck": ((("neck", "head", "up"), "up"), "shoulders"),
+    "head": ((("neck", "head", "up"), "up"), "shoulders"),
     "left_hip": ((("left_hip", "left_knee"),), "hips"),
     "left_knee": ((("left_knee", "left_ankle"),), "hips"),
     "left_ankle": ((("left_ankle", "left_foot"),), "hips"),
@@ -522,11 +524,12 @@ def _aligned_reference(ref_pos: np.ndarray, ref_rot: np.ndarray, names: list[str
         pair = next((p for p in pairs if p == "up" or (p[0] in q and p[1] in q)), None)
         if pair is None:
             raise BvhError(f"no position targets for the segment of {name} (tried {pairs})")
-        if pair == "up":
+        if pair == "up":  # no segment: the joint is upright at the reference pose
             d_bvh, d_smpl = up, up
         else:
             d_bvh = q[pair[1]] - q[pair[0]]
-            d_smpl = REST_JOINT_FRACTIONS[JOINT_INDEX[pair[1]]] - REST_JOINT_FRACTIONS[JOINT_INDEX[pair[0]]]
+            d_smpl = up if pair[2:] == ("up",) else (
+                REST_JOINT_FRACTIONS[JOINT_INDEX[pair[1]]] - REST_JOINT_FRACTIONS[JOINT_INDEX[pair[0]]])  # fmt: skip
         g = _frame_from_axes(d_bvh, lefts[second]) @ _frame_from_axes(d_smpl, smpl_second[second]).T
         out[j] = g.T @ ref_rot[names.index(rmap[name])]
     return out
