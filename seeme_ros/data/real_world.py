@@ -80,7 +80,8 @@ class ClipLibrary:
 
         cfg = cfg or mc.load_config()
         train, held = mc.split_clips(root, cfg)
-        ids = {"train": train, "held_out": held}[split]
+        clips = mc.load_index(root or mc.default_cache_root())["clips"]
+        ids = [c for c in {"train": train, "held_out": held}[split] if clip_kind(clips[c])]  # read only usable ones
         return cls(mc.load_clips(ids, root), cfg.fps)
 
     def count(self, kind: str) -> int:
