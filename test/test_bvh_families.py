@@ -163,3 +163,23 @@ def test_position_channels_on_any_joint_replace_the_offset():
     pos, _ = bvh.parse_bvh(text).forward()
     np.testing.assert_allclose(pos[:, 1], [[1, 12, 3], [1, 22, 3]], atol=1e-9)  # root turned 90 deg about z
     np.testing.assert_allclose(pos[:, 2], [[1, 17, 3], [1, 27, 3]], atol=1e-9)
+
+
+@needs_real
+def test_a_head_bowed_in_every_frame_stays_bowed_without_a_tpose():
+    """No T-pose frame (Bandai): the head's reference orientation comes from the neck-to-head bone, so a neck bent
+    by 30 deg in every frame (the reference frame included) gives a head bent by about 30 deg, not an upright one."""
+    b = bvh.read_bvh(BANDAI / "dataset-1_respond_normal_001.bvh")
+    neck = b.index("Neck")
+    col = sum(len(c) for c in b.channels[:neck]) + b.channels[neck].index("Zrotation")
+    bent = bvh.Bvh(b.names, b.parents, b.offsets, b.channels, b.frame_time, b.motion.copy(), "bent")
+    bent.motion[:, col] += 30.0
+    heads = []
+    for x in (b, bent):
+        m = bvh.bvh_to_world(x)
+        pmap, rmap = bvh.joint_maps(x.names)
+        fit = bvh.retarget(m, position_map=pmap, rotation_map=rmap, iterations=60)
+        heads.append(fk.sequence_joints(fit.seq)[1][:, JI["head"]])
+    rel = np.swapaxes(heads[0], -1, -2) @ heads[1]
+    angle = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    assert 20.0 < np.median(angle) < 40.0
