@@ -22,14 +22,15 @@ $(VENV)/.seeme-deps-stamp: requirements.txt constraints.txt | $(VENV)/bin/python
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt
 	touch $@
 
-$(MSG_STAMP): $(VENV)/.seeme-deps-stamp $(wildcard msg_schemas/msg/*.msg) msg_schemas/CMakeLists.txt msg_schemas/package.xml
+$(MSG_STAMP): $(VENV)/.seeme-deps-stamp $(wildcard msg_schemas/msg/*.msg) msg_schemas/CMakeLists.txt msg_schemas/package.xml \
+		$(wildcard msg_vendor/tf2_msgs/msg/*.msg) msg_vendor/tf2_msgs/CMakeLists.txt msg_vendor/tf2_msgs/package.xml
 	$(PY) tools/build_msgs.py
 	touch $@
 
 $(STAMP): $(MSG_STAMP) setup.py setup.cfg package.xml
 	bash tools/system_deps.sh
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
-	$(PY) -c "from seeme_msgs.msg import SmplParams, InteracteeBody, WearerEstimate; import rclpy, torch, open3d"
+	$(PY) -c "from seeme_msgs.msg import SmplParams, InteracteeBody, WearerEstimate; from tf2_msgs.msg import TFMessage; import rclpy, torch, open3d"
 	touch $@
 	@echo "setup: done ($(VENV))"
 
