@@ -22,8 +22,14 @@
     pose_timeout: 0.5           # s
     clock_timeout: 1.0          # s without images before stepping on interactee stamps
     history: 10.0               # s of pose / interactee samples kept
-    world_frame: world
+    world_frame: ""             # "" = adopt the frame of the first headset pose (e.g. map); else inputs in other
+                                # frames go through TF, or are rejected
     camera_frame: headset
+    headset_pose_source: topic  # topic (/headset/pose) | tf (world_frame -> camera_frame) | odometry (/headset/odom)
+    stamp_tolerance: 1.0        # s: a frame stamp outside [previous, previous + wall time + this] is an outlier
+    new_timeline_frames: 5      # consecutive agreeing outliers = a new timeline (looping bag) or a forward jump
+    flush_timeout: 0.5          # s without frames before the unestimated last frames get a window of their own
+    scene_min_interval: 1.0     # s: a re-published scene is prepared at most this often (off the executor)
     publish_samples: false
     warm_strength: 0.0          # measured: 0.5 cost +48 mm MPJPE (README)
     blend_frames: 4

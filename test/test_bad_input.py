@@ -42,7 +42,8 @@ BAD_BODIES = {"interactee": (_nan_transl, _inf_pose, _short_pose, _model, _gende
 
 @pytest.fixture()
 def h(ros, ckpt):  # noqa: F811
-    harness = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4)))
+    # scene_min_interval 0: every cloud is parsed (the rate limit would skip all but the newest waiting one)
+    harness = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, scene_min_interval=0.0)))
     harness.wait_connected()
     yield harness
     harness.close()
@@ -74,7 +75,8 @@ def test_bad_bodies_poses_and_clouds_are_rejected_and_counted(h):
     assert h.spin_until(lambda: stamps_of(h.estimates)[-1:] == sent[-1:] if h.estimates else False)
     assert core.rejected["interactee"] == 5 and core.rejected["interactee_frame_id"] == 1
     assert core.rejected["pose"] == 1 and core.rejected["pose_frame_id"] == 1
-    assert core.rejected["scene"] == 3 and core.rejected["scene_frame_id"] == 1
+    assert h.spin_until(lambda: core.rejected["scene"] == 3, 5.0), core.rejected
+    assert core.rejected["scene_frame_id"] == 1
     assert not core.stream.has_scene
     got = stamps_of(h.estimates)
     assert got == sorted(set(got)) and sent[-1] in got and h.estimates[-1].interactee_id == "a"

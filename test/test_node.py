@@ -193,7 +193,7 @@ def test_every_frame_gets_one_estimate(harness):
 
 def test_without_images_steps_on_interactee_stamps(ros, ckpt):
     # between_frames window: every frame waits for a window that covers it, so they come in stamp order
-    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, clock_timeout=0.2,
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, clock_timeout=0.2, world_frame="world",
                                                           between_frames="window")))  # fmt: skip
     try:
         h.wait_connected()
@@ -216,7 +216,7 @@ def test_parameters_are_described_and_validated(harness):
         assert node.describe_parameter(name).description, name
     bad = [
         ("stride", 0), ("device", "tpu"), ("num_samples", 0), ("num_inference_steps", 5000), ("guidance_scale", -1.0),
-        ("interactee_timeout", 0.0), ("world_frame", ""), ("world_frame", "/world"), ("use_scene", "yes"),
+        ("interactee_timeout", 0.0), ("world_frame", " "), ("world_frame", "/world"), ("use_scene", "yes"),
         ("checkpoint", "/nonexistent/ckpt"), ("between_frames", "sometimes"),
     ]  # fmt: skip
     for name, value in bad:

@@ -29,6 +29,7 @@ SETTINGS_FILE = "seeme_node"  # config/seeme_node.yaml
 SECTION = "/**"
 BETWEEN_FRAMES = ("latest", "window")
 DEVICES = ("cpu", "cuda", "auto")
+POSE_SOURCES = ("topic", "tf", "odometry")
 
 
 def _load_defaults() -> dict:
@@ -60,6 +61,10 @@ def _frame_name(v: str) -> str | None:
     if not v or v.startswith("/") or any(c.isspace() for c in v):
         return "must be a non-empty frame name without a leading '/' or spaces"
     return None
+
+
+def _world_frame(v: str) -> str | None:
+    return None if v == "" else _frame_name(v)
 
 
 def _checkpoint_dir(v: str) -> str | None:
@@ -163,7 +168,23 @@ class LiveSettings:
         "history", "How long pose and interactee samples are kept (s).", False, float_range=(1.0, 3600.0)
     )
     world_frame: str = _spec(
-        "world_frame", "Frame of the headset pose, the scene and every output.", False, check=_frame_name, scope="node"
+        "world_frame",
+        "Frame of the outputs, and of the headset pose, interactee and scene inputs. Empty = adopt the frame of the "
+        "first headset pose (e.g. 'map'; said once in the log and in /diagnostics). Inputs in another frame are "
+        "moved through TF (/tf, /tf_static) when a transform is available, else rejected.",
+        False,
+        check=_world_frame,
+        scope="node",
+    )
+    headset_pose_source: str = _spec(
+        "headset_pose_source",
+        "Where the headset pose comes from: 'topic' = geometry_msgs/PoseStamped on /headset/pose; 'tf' = the "
+        "transform world_frame -> camera_frame on /tf (world_frame empty: the root of camera_frame's TF tree); "
+        "'odometry' = nav_msgs/Odometry on /headset/odom (its child_frame_id is camera_frame, or is joined to it "
+        "through TF).",
+        False,
+        choices=POSE_SOURCES,
+        scope="node",
     )
     camera_frame: str = _spec(
         "camera_frame",
@@ -171,6 +192,36 @@ class LiveSettings:
         "'<camera_frame>_optical' frame) are moved into the world with the headset pose.",
         False,
         check=_frame_name,
+        scope="node",
+    )
+    stamp_tolerance: float = _spec(
+        "stamp_tolerance",
+        "A headset frame whose stamp goes backwards, or forward by more than the wall time since the previous frame "
+        "plus this (s), is an outlier: rejected and counted, the window is kept.",
+        True,
+        float_range=(0.001, 3600.0),
+    )
+    new_timeline_frames: int = _spec(
+        "new_timeline_frames",
+        "This many consecutive outlier frames that agree with each other are a new timeline (a looping bag: the "
+        "window restarts with them; a forward jump: they join the window), not outliers.",
+        True,
+        int_range=(1, 1000),
+    )
+    flush_timeout: float = _spec(
+        "flush_timeout",
+        "After this long (s) without a headset frame, the frames not yet estimated get a window ending at the last "
+        "frame (padded at its start by holding the first frame when fewer than window_frames came).",
+        True,
+        float_range=(0.01, 3600.0),
+        scope="node",
+    )
+    scene_min_interval: float = _spec(
+        "scene_min_interval",
+        "A re-published scene cloud is prepared (parsed, voxel-downsampled) on its own thread at most once per this "
+        "many seconds (the newest waiting cloud wins); an unchanged cloud is not prepared again.",
+        True,
+        float_range=(0.0, 3600.0),
         scope="node",
     )
     publish_samples: bool = _spec("publish_samples", "Put the K diffusion samples into every WearerEstimate.", True)

@@ -39,13 +39,14 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from seeme_ros.body import fk, frames
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.live import inputs, scene, selection, worker
+from seeme_ros.live.clock import FrameGate
 from seeme_ros.live.inputs import NS, BodyTimelines, BodyTrack, Poses, PoseTimeline
 from seeme_ros.live.ledger import FrameEstimate, Ledger, blend, hold_extend
 from seeme_ros.live.settings import LiveSettings
@@ -59,6 +60,8 @@ class FrameStep:
 
     job: WindowJob | None = None  # a window is due (submit it to the worker)
     estimate: FrameEstimate | None = None  # between_frames="latest": this frame from the latest window
+    earlier: list[FrameEstimate] = field(default_factory=list)  # "latest": frames accepted with it (a joined gap)
+    verdict: str = "accept"  # live.clock: accept | duplicate | unstamped | outlier | restart | join
 
 
 @dataclass
@@ -102,6 +105,9 @@ class StreamCounters:
     frames_dropped: int = 0
     resets: int = 0
     duplicate_frames: int = 0
+    outlier_frames: int = 0  # rejected by the clock gate (live.clock) and never part of a timeline
+    unstamped_frames: int = 0  # stamp 0
+    flushes: int = 0  # windows run at the end of input (flush)
     interactee_samples: int = 0
     pose_samples: int = 0
     scenes: int = 0
@@ -132,6 +138,7 @@ class WindowStream:
         self._lock = threading.Lock()
         self._scene: scene.Scene | None = None
         self._scene_version = 0
+        self._gate = FrameGate()
         self.epoch = -1
         self._reset_state()
 
@@ -152,6 +159,7 @@ class WindowStream:
         """Forget the stream (time went backwards, e.g. a looping bag). The scene cloud is kept."""
         with self._lock:
             self._reset_state()
+            self._gate.reset()
             self.counters.resets += 1
 
     @property
@@ -176,32 +184,95 @@ class WindowStream:
     def step(self, stamp_ns: int, arrival: float | None = None) -> FrameStep:
         """A headset frame (the clock): the window job due at this frame, if any, and with between_frames="latest"
         this frame's estimate from the latest completed window when the frame starts no window (publish it now).
-        Time going backwards resets the stream first (the frame then starts a new one); a repeated stamp is
-        ignored."""
+        Stamps pass ``live.clock.FrameGate`` first: a repeated stamp is ignored, stamp 0 and single outliers are
+        rejected and counted (the window is kept), a run of ``new_timeline_frames`` agreeing outliers is a new
+        timeline (backwards: the stream restarts with them, the frames not yet published are counted as dropped)."""
         arrival = time.monotonic() if arrival is None else arrival
         stamp_ns = int(stamp_ns)
+        c = self.counters
         with self._lock:
-            if self._frames and stamp_ns == self._frames[-1][1]:
-                self.counters.duplicate_frames += 1
-                return FrameStep()
-            if self._frames and stamp_ns < self._frames[-1][1]:
-                self._reset_state()
-                self.counters.resets += 1
-                self.last_reset_reason = "time went backwards"
-            idx = self._next_index
-            self._next_index += 1
-            self._frames.append((idx, stamp_ns, arrival))
-            self.counters.frames += 1
-            self._prune(stamp_ns)
-            job = None
-            if len(self._frames) == self.F and (
-                self._last_job_index < 0 or idx - self._last_job_index >= self.cfg.stride
-            ):
-                job = self._make_job()
-            estimate = None
-            if job is None and self.cfg.between_frames == "latest":
-                estimate = self._claim(idx, stamp_ns, arrival)
+            v = self._gate.check(stamp_ns, arrival, self.cfg.stamp_tolerance, self.cfg.new_timeline_frames)
+            if v.kind in ("duplicate", "unstamped", "outlier"):
+                if v.kind == "duplicate":
+                    c.duplicate_frames += 1
+                elif v.kind == "unstamped":
+                    c.unstamped_frames += 1
+                else:
+                    c.outlier_frames += 1
+                return FrameStep(verdict=v.kind)
+            c.outlier_frames -= len(v.replay)  # they were counted as outliers; they join a timeline after all
+            if v.kind == "restart":
+                self._restart("time went backwards")
+            job, earlier = None, []
+            for s_ns, a in v.replay:
+                st = self._accept(s_ns, a)
+                job = st.job or job
+                earlier += [st.estimate] if st.estimate is not None else []
+            st = self._accept(stamp_ns, arrival)
+        return FrameStep(st.job or job, st.estimate, earlier, v.kind)
+
+    def _accept(self, stamp_ns: int, arrival: float) -> FrameStep:
+        """One frame onto the timeline (lock held): the job due at it, its 'latest' estimate."""
+        idx = self._next_index
+        self._next_index += 1
+        self._frames.append((idx, stamp_ns, arrival))
+        self.counters.frames += 1
+        self._prune(stamp_ns)
+        job = None
+        if len(self._frames) == self.F and (self._last_job_index < 0 or idx - self._last_job_index >= self.cfg.stride):
+            job = self._make_job()
+        estimate = None
+        if job is None and self.cfg.between_frames == "latest":
+            estimate = self._claim(idx, stamp_ns, arrival)
         return FrameStep(job, estimate)
+
+    def _restart(self, reason: str) -> None:
+        """A new timeline (lock held): frames of the old one that no window published are counted as dropped."""
+        led = self._ledger
+        self.counters.frames_dropped += sum(1 for i in range(led.last_published + 1, self._next_index)
+                                            if i not in led.early)  # fmt: skip
+        self._reset_state()
+        self.counters.resets += 1
+        self.last_reset_reason = reason
+
+    def flush(self) -> WindowJob | None:
+        """End of input (or no frame for a while): a window ending at the last frame when it is not estimated yet
+        and no window already covers it; None otherwise. With fewer than ``window_frames`` frames since the start
+        the window is padded at its start by holding the first frame (stamps extrapolated backwards at the median
+        frame interval; the padding frames have negative indices, which the ledger treats as published)."""
+        with self._lock:
+            if not self._frames:
+                return None
+            idx = self._frames[-1][0]
+            if self._last_job_index >= idx or self._ledger.published(idx):
+                return None
+            frames_ = list(self._frames)
+            if len(frames_) < self.F:
+                stamps = np.asarray([f[1] for f in frames_], np.int64)
+                dt = int(np.median(np.diff(stamps))) if len(stamps) > 1 else int(NS / self.window_cfg.fps)
+                i0, s0, a0 = frames_[0]
+                pad = self.F - len(frames_)
+                frames_ = [(i0 - k, s0 - k * max(dt, 1), a0) for k in range(pad, 0, -1)] + frames_
+            self.counters.flushes += 1
+            return self._job_of(frames_)
+
+    def set_prepared_scene(self, points_world: np.ndarray, prepared) -> None:
+        """A scene cloud (world frame) already prepared (``live.scene.prepare``) off the caller's thread, e.g. by
+        ``live.scene_feed.SceneFeed``: windows use it without preparing anything."""
+        pts = np.asarray(points_world, np.float32).reshape(-1, 3)
+        with self._lock:
+            self._scene_version += 1
+            self._scene = scene.Scene(self._scene_version, pts, prepared)
+            self.counters.scenes += 1
+
+    def pose_at(self, stamp_ns: int):
+        """The headset pose (position, quaternion xyzw) at ``stamp_ns`` from the pose timeline, or None."""
+        with self._lock:
+            poses = self._poses.snapshot()
+        if poses is None:
+            return None
+        p, q = poses.at(np.asarray([stamp_ns], np.int64))
+        return p[0], q[0]
 
     def estimate_superseded(self, job: WindowJob) -> FrameEstimate | None:
         """A job that will not run (replaced by a newer one in the worker's queue): with between_frames="latest",
@@ -259,7 +330,9 @@ class WindowStream:
         self._bodies.prune(horizon)
 
     def _make_job(self) -> WindowJob:
-        frames_ = list(self._frames)
+        return self._job_of(list(self._frames))
+
+    def _job_of(self, frames_: list[tuple[int, int, float]]) -> WindowJob:
         self._last_job_index = frames_[-1][0]
         self._window_index += 1
         self.counters.windows_started += 1

@@ -20,6 +20,13 @@ KNOWN_GENDERS = ("neutral", "female", "male")
 # SMPL-H and SMPL-X carry 21 body joints (their hands are separate); the first 21 match SMPL's joints 1..21.
 _BODY_POSE_LEN = {"smpl": (NUM_BODY_JOINTS * 3,), "smplh": (63, 69), "smplx": (63, 69)}
 MAX_BETAS = 300
+# Axis-angle is 2*pi-periodic along its axis: sane sources give |component| <= pi (canonical) and unwrapped ones
+# (a heading integrated over turns) stay within a few turns. Four full turns bound every component; at that magnitude
+# float32 still resolves 2 microradians, so an accepted value encodes its rotation exactly. Beyond: garbage (1e30).
+MAX_ROTATION = 8 * np.pi
+MAX_TRANSLATION = 1e4  # m from the frame's origin: farther is no room a headset is in (REP 105 map frames are local)
+MAX_BETA = 20.0  # SMPL shape coefficients are in standard deviations of the shape space; |beta| > 20 is no human
+MAX_BAD_POINT_FRACTION = 0.01  # a cloud with more non-finite or out-of-range points than this is rejected
 
 
 # --- time -------------------------------------------------------------------------------------------------------
@@ -71,8 +78,14 @@ def smpl_from_msg(msg) -> SmplSequence:
     for name, arr in (("global_orient", go), ("body_pose", body_pose), ("transl", tr), ("betas", betas_in)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} has non-finite values")
-    if np.max(np.abs(tr)) > 1e4:
-        raise ValueError(f"transl {tr.tolist()} is more than 10 km from the frame origin")
+    for name, arr in (("global_orient", go), ("body_pose", body_pose)):
+        if arr.size and np.max(np.abs(arr)) > MAX_ROTATION:
+            raise ValueError(f"{name} has an axis-angle component of {np.max(np.abs(arr)):.3g} rad "
+                             f"(at most {MAX_ROTATION:.2f} = 4 turns)")  # fmt: skip
+    if tr.size and np.max(np.abs(tr)) > MAX_TRANSLATION:
+        raise ValueError(f"transl {tr.tolist()} is more than {MAX_TRANSLATION:.0f} m from the frame origin")
+    if betas_in.size and np.max(np.abs(betas_in)) > MAX_BETA:
+        raise ValueError(f"betas has a value of {np.max(np.abs(betas_in)):.3g} (at most {MAX_BETA:.0f})")
     seq = SmplSequence(go[None], body_pose.reshape(1, NUM_BODY_JOINTS, 3), tr[None], betas, gender, "smpl")
     return seq.validate()
 
@@ -101,6 +114,8 @@ def pose_from_msg(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], np.float64)
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
         raise ValueError("pose has non-finite values")
+    if np.max(np.abs(p)) > MAX_TRANSLATION:
+        raise ValueError(f"position {p.tolist()} is more than {MAX_TRANSLATION:.0f} m from the frame origin")
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > 0.1:
         raise ValueError(f"orientation quaternion has norm {n:.3f}, expected 1")
@@ -129,7 +144,9 @@ def cloud_to_xyz(msg: PointCloud2, max_points: int = 5_000_000) -> np.ndarray:
     """``sensor_msgs/PointCloud2`` -> (N, 3) float32 of its finite x, y, z (structured numpy view of the buffer).
 
     Raises ValueError when x/y/z are missing, the layout is inconsistent, the cloud has more than ``max_points``
-    points or no finite point.
+    points or no finite point, or when more than 1 % of its points are non-finite or farther than ``MAX_TRANSLATION``
+    from the origin (what a wrong ``is_bigendian`` flag gives: the reason then says so when the other byte order reads
+    well). Points that are not finite are dropped.
     """
     n = int(msg.width) * int(msg.height)
     if n == 0:
@@ -168,10 +185,21 @@ def cloud_to_xyz(msg: PointCloud2, max_points: int = 5_000_000) -> np.ndarray:
         raw = np.frombuffer(buf, np.uint8, count=row_step * int(msg.height)).reshape(int(msg.height), row_step)
         pts = np.frombuffer(np.ascontiguousarray(raw[:, : step * int(msg.width)]).tobytes(), dtype=dtype, count=n)
     xyz = np.stack([pts["x"], pts["y"], pts["z"]], axis=-1).astype(np.float32)
-    xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
-    if xyz.shape[0] == 0:
+    good = np.all(np.isfinite(xyz), axis=1)
+    if not good.any():
         raise ValueError("point cloud has no finite point")
-    return xyz
+    with np.errstate(invalid="ignore"):
+        sane = good & np.all(np.abs(xyz) <= MAX_TRANSLATION, axis=1)
+    if np.count_nonzero(~sane) > MAX_BAD_POINT_FRACTION * n:
+        why = f"{np.count_nonzero(~sane)} of {n} points are non-finite or farther than {MAX_TRANSLATION:.0f} m"
+        swapped = np.stack([pts[c].byteswap() for c in "xyz"], -1)  # the same bytes, the other order
+        with np.errstate(invalid="ignore", over="ignore"):
+            other_ok = np.count_nonzero(~np.all(np.abs(swapped.astype(np.float64)) <= MAX_TRANSLATION, axis=1))
+        if other_ok <= MAX_BAD_POINT_FRACTION * n:
+            order = "big" if msg.is_bigendian else "little"
+            why += f": is_bigendian says {order}-endian but the data read as the other byte order"
+        raise ValueError(why)
+    return xyz[good]
 
 
 def xyz_to_cloud(points, header: Header) -> PointCloud2:

@@ -107,7 +107,12 @@ def node_report(core) -> DiagnosticArray:
         rep.add("dropped frames", str(c.frames_dropped))
         rep.add("dropped steps (superseded windows)", str(c.windows_superseded))
         rep.add("window resets", str(c.resets))
+        rep.add("outlier frames (stamp far from the running clock)", str(c.outlier_frames))
+        rep.add("unstamped frames (stamp 0)", str(c.unstamped_frames))
+        rep.add("duplicate frames", str(c.duplicate_frames))
+        rep.add("flushed windows (end of input)", str(c.flushes))
         rep.add("scene loaded", str(stream.has_scene))
+    _frames_and_inputs(core, rep, now)
     if core.worker is not None:
         rep.add("inference p50 (ms)", f"{percentile(core.worker.inference_ms, 50):.1f}")
         rep.add("inference p95 (ms)", f"{percentile(core.worker.inference_ms, 95):.1f}")
@@ -141,3 +146,43 @@ def node_report(core) -> DiagnosticArray:
     if core.errors:
         rep.warn("windows failed")
     return rep.array(node.get_clock().now().to_msg())
+
+
+def _frames_and_inputs(core, rep: DiagnosticsReport, now: float) -> None:
+    """World frame, headset pose source, TF, withheld estimates, stamps and the scene feed (``ros.node``)."""
+    from seeme_ros.live.worker import percentile
+    from seeme_ros.ros.node import RECENT_S
+
+    def recent(key: str) -> bool:
+        return now - core.seen.get(key, -float("inf")) <= RECENT_S
+
+    frames = core.frames
+    if frames is not None:
+        if frames.configured:
+            rep.add("world frame", frames.configured)
+        elif frames.adopted:
+            rep.add("world frame", f"{frames.adopted} (adopted from the first headset pose; world_frame is empty)")
+        else:
+            rep.add("world frame", f"unknown (world_frame is empty, no headset pose yet): outputs in {frames.camera}")
+        rep.add("headset pose source", str(core.param("headset_pose_source")))
+        if blocked := frames.pose_blocked(now, core.param("pose_timeout")):
+            rep.error(blocked)
+    rep.add("estimates withheld (headset poses rejected)", str(core.withheld))
+    if core.tf is not None:
+        rep.add("tf backend", core.tf.backend)
+        rep.add("tf frames", str(len(core.tf.own.frames())))
+        rep.add("rejected tf transforms", str(core.tf.rejected))
+    if core.configured and core.active:
+        if recent("unstamped") and not recent("accept"):
+            rep.error("headset frames have header.stamp 0: nothing can be estimated (stamp the images)")
+        elif recent("duplicate") and not recent("accept"):
+            rep.error("every headset frame repeats the previous stamp: nothing can be estimated")
+        elif recent("outlier"):
+            rep.warn("headset frames with stamps far from the running clock were rejected (stamp_tolerance)")
+    feed = core.scene_feed
+    if feed is not None:
+        rep.add("scene clouds prepared", str(feed.prepared))
+        rep.add("scene clouds unchanged (not prepared again)", str(feed.unchanged))
+        rep.add("scene clouds skipped (rate limit: scene_min_interval)", str(feed.skipped))
+        if feed.prepare_ms:
+            rep.add("scene prepare p95 (ms)", f"{percentile(feed.prepare_ms, 95):.1f}")

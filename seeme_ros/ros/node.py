@@ -1,8 +1,12 @@
 """seeme_node: the wearer's body, live, from the headset stream, the interactee and the scene.
 
-Topics (defaults, remappable): in ``/headset/image`` (the clock), ``/headset/pose``, ``/interactee/body``,
-``/scene/points`` (latched); out ``/wearer/estimate``, ``/wearer/joints``, ``/wearer/markers``, ``/diagnostics``
-(and ``/tf`` when tf2_msgs is importable). The sliding window itself is ``seeme_ros.live``; this module only turns
+Topics (defaults, remappable): in ``/headset/image`` (the clock), the headset pose (``headset_pose_source``:
+``/headset/pose``, TF, or ``/headset/odom``), ``/interactee/body``, ``/scene/points`` (latched), ``/tf`` and
+``/tf_static`` (frame changes, ``ros.world``); out ``/wearer/estimate``, ``/wearer/joints``, ``/wearer/markers``,
+``/diagnostics`` (and ``/tf`` with the 24 joint frames when tf2_msgs is importable: ``make setup`` builds it).
+A re-published scene is parsed and prepared on ``live.scene_feed.SceneFeed``'s thread, at most once per
+``scene_min_interval``; after ``flush_timeout`` without frames the last frames get a window (``WindowStream.flush``).
+The sliding window itself is ``seeme_ros.live``; this module only turns
 messages into numpy, validates them, and hands what the worker thread returns to ``ros.publishing``. Parameters:
 ``ros.params`` (derived from ``live.settings``); diagnostics: ``ros.diagnostics``. Callbacks stay cheap: every
 window runs on ``stream.StreamWorker``'s thread; the executor is a SingleThreadedExecutor. With
@@ -20,20 +24,30 @@ import sys
 import time
 from collections import Counter, deque
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, PointCloud2
 
+from seeme_ros.body import frames as body_frames
+from seeme_ros.body.rotations import np_mat_to_quat_xyzw, np_quat_xyzw_to_mat
+from seeme_ros.live.scene_feed import SceneFeed
 from seeme_ros.live.stream import WindowResult, WindowStream
 from seeme_ros.live.worker import StreamWorker
 from seeme_ros.ros import conversions as cv
 from seeme_ros.ros import params, qos
 from seeme_ros.ros.diagnostics import RateMeter, node_report
 from seeme_ros.ros.publishing import EstimatePublisher
+from seeme_ros.ros.tf_listener import TfListener, TFMessage
+from seeme_ros.ros.world import FrameRejected, WorldFrames
+
+PENDING_BODIES = 60  # interactee messages kept while the world frame is still to be adopted (about 2 s at 30 Hz)
+RECENT_S = 2.0  # /diagnostics: a condition seen within this many seconds (wall clock) is current
 
 NODE_NAME = "seeme_node"
 
@@ -66,6 +80,15 @@ class SeemeCore:
         self.published_latest = 0  # frames published at arrival from the latest window (executor thread)
         self.latest_publish_ms: deque[float] = deque(maxlen=600)  # callback time of those (claim + publish)
         self._resets_seen = 0
+        self.frames: WorldFrames | None = None
+        self.tf: TfListener | None = None
+        self.scene_feed: SceneFeed | None = None
+        self._pending_scene = None  # a scene that came before the world frame was known
+        self._pending_bodies: deque = deque(maxlen=PENDING_BODIES)  # interactees that came before it
+        self._flush_timer = None
+        self.withheld = 0  # estimates not published while headset poses are rejected
+        self.last_frame_wall: float | None = None  # arrival of the last headset frame (any verdict)
+        self.seen: dict[str, float] = {}  # verdict / condition -> last time seen (monotonic)
         self.bad_parameters = params.declare(node)
         for reason in self.bad_parameters:
             self.log.error(f"invalid parameter: {reason}")
@@ -146,20 +169,39 @@ class SeemeCore:
         n = self.node
         from seeme_msgs.msg import InteracteeBody
 
-        self.output = EstimatePublisher(n, self.lifecycle, settings.world_frame, self._count_published)
+        if TFMessage is not None:
+            self.tf = TfListener(n, settings.history, self._on_tf_update)
+        elif settings.headset_pose_source == "tf":
+            raise RuntimeError("headset_pose_source 'tf' needs tf2_msgs: run `make setup`")
+        self.frames = WorldFrames(settings.world_frame, settings.camera_frame, self.tf)
+        self.output = EstimatePublisher(n, self.lifecycle, self.frames.output_frame, self._count_published)
         self.output.marker_lifetime = settings.marker_lifetime
+        self.scene_feed = SceneFeed(self.stream, lambda: self.param("scene_min_interval"),
+                                    lambda exc: self._reject("scene", str(exc)))  # fmt: skip
         self._subs = [
             n.create_subscription(Image, "/headset/image", self._on_image, qos.IMAGE_CLOCK),
-            n.create_subscription(PoseStamped, "/headset/pose", self._on_pose, qos.POSE),
             n.create_subscription(InteracteeBody, "/interactee/body", self._on_interactee, qos.INTERACTEE),
             n.create_subscription(PointCloud2, "/scene/points", self._on_scene, qos.SCENE_LATCHED),
         ]
+        if settings.headset_pose_source == "topic":
+            self._subs.append(n.create_subscription(PoseStamped, "/headset/pose", self._on_pose, qos.POSE))
+        elif settings.headset_pose_source == "odometry":
+            self._subs.append(n.create_subscription(Odometry, "/headset/odom", self._on_odometry, qos.POSE))
+        self._flush_timer = n.create_timer(0.1, self._flush_check)
 
     def cleanup(self) -> None:
         """Stop the worker, destroy interfaces, release the estimator."""
         self.active = False
         if self.worker is not None:
             self.worker.stop()
+        if self.scene_feed is not None:
+            self.scene_feed.stop()
+        if self.tf is not None:
+            self.tf.destroy()
+        if self._flush_timer is not None:
+            self.node.destroy_timer(self._flush_timer)
+        self.scene_feed, self.tf, self._flush_timer, self._pending_scene = None, None, None, None
+        self._pending_bodies.clear()
         for s in self._subs:
             self.node.destroy_subscription(s)
         if self.output is not None:
@@ -185,35 +227,58 @@ class SeemeCore:
         self.rejected[kind] += 1
         self.log.warning(f"rejected {kind}: {reason}", throttle_duration_sec=5.0)
 
-    def _check_world(self, kind: str, frame_id: str) -> bool:
-        world = self.param("world_frame")
-        if frame_id != world:
-            self._reject(f"{kind}_frame_id", f"frame_id {frame_id!r} is not the world frame {world!r}")
-            return False
-        return True
-
     def _push_frame(self, stamp_ns: int, arrival: float) -> None:
         t0 = time.perf_counter()
+        self.last_frame_wall = arrival
         step = self.stream.step(stamp_ns, arrival)
+        self.seen[step.verdict] = arrival
+        if step.verdict == "outlier":
+            self.rejected["frame_stamp_outlier"] += 1
+            self.log.warning(f"rejected headset frame: stamp {stamp_ns / 1e9:.3f} s is far from the running clock "
+                             f"(stamp_tolerance)", throttle_duration_sec=5.0)  # fmt: skip
+        elif step.verdict == "unstamped":
+            self.rejected["frame_stamp_zero"] += 1
+            self.log.warning("rejected headset frame: header.stamp is 0", throttle_duration_sec=5.0)
         if self.stream.counters.resets != self._resets_seen:
             self._resets_seen = self.stream.counters.resets
             if self.output is not None:
                 self.output.forget_newest()
             self.rejected["time_backwards"] += 1
             self.log.warning("time went backwards (looping bag?): window reset", throttle_duration_sec=5.0)
-        if step.estimate is not None:
-            self._publish_latest(step.estimate, t0)
+        for estimate in [*step.earlier, step.estimate]:
+            if estimate is not None:
+                self._publish_latest(estimate, t0)
         if step.job is not None:
-            replaced = self.worker.submit(step.job)
-            if replaced is not None:  # its trigger frame will not get its own window
-                estimate = self.stream.estimate_superseded(replaced)
-                if estimate is not None:
-                    self._publish_latest(estimate, t0)
+            self._submit(step.job, t0)
+
+    def _submit(self, job, t0: float) -> None:
+        replaced = self.worker.submit(job)
+        if replaced is not None:  # its trigger frame will not get its own window
+            estimate = self.stream.estimate_superseded(replaced)
+            if estimate is not None:
+                self._publish_latest(estimate, t0)
+
+    def _flush_check(self) -> None:
+        """Timer: after flush_timeout without frames, a window for the frames no window covers yet."""
+        if not self.active or self.stream is None or self.last_frame_wall is None:
+            return
+        if time.monotonic() - self.last_frame_wall < self.param("flush_timeout"):
+            return
+        job = self.stream.flush()
+        if job is not None:
+            self._submit(job, time.perf_counter())
+
+    def _withhold(self, n: int) -> bool:
+        """True (and counted) when estimates must not go out: headset poses arrive but are rejected."""
+        if self.frames is not None and self.frames.pose_blocked(time.monotonic(), self.param("pose_timeout")):
+            self.withheld += n
+            return True
+        return False
 
     def _publish_latest(self, frame, t0: float) -> None:
         """A frame estimated from the latest window, published from the callback (cheap: no FK, no torch); records
         the callback's time since ``t0`` (its start)."""
-        if self.active and self.output is not None:
+        if self.active and self.output is not None and not self._withhold(1):
             self.output.publish([frame], visuals=False)
             self.published_latest += 1
         self.latest_publish_ms.append((time.perf_counter() - t0) * 1e3)
@@ -228,28 +293,112 @@ class SeemeCore:
         self.clock_source = "image"
         self._push_frame(cv.stamp_to_ns(msg.header.stamp), arrival)
 
+    # --- the headset pose: topic, odometry or TF -------------------------------------------------------------------
+
+    def _adopted(self) -> None:
+        """The world frame was just adopted from the first headset pose: say so once; outputs follow it."""
+        self.log.info(f"world_frame is empty: adopted {self.frames.world!r}, the frame of the first headset pose "
+                      f"(set world_frame to choose another)")  # fmt: skip
+        if self.output is not None:
+            self.output.world_frame = self.frames.world
+        if self._pending_scene is not None:
+            msg, self._pending_scene = self._pending_scene, None
+            self._on_scene(msg)
+        while self._pending_bodies:
+            self._on_interactee(self._pending_bodies.popleft())
+
+    def _accept_pose(self, frame_id: str, stamp_ns: int, p, q) -> None:
+        now = time.monotonic()
+        if stamp_ns == 0:
+            self._reject("pose_stamp_zero", "header.stamp is 0")
+            self.frames.note_pose(False, now, "header.stamp is 0")
+            return
+        had_world = bool(self.frames.world)
+        try:
+            p, q = self.frames.pose_to_world(frame_id, stamp_ns, p, q)
+        except FrameRejected as exc:
+            self._reject("pose_frame_id", str(exc))
+            self.frames.note_pose(False, now, str(exc))
+            return
+        if not had_world and self.frames.world:
+            self._adopted()
+        self.frames.note_pose(True, now)
+        self.rates["pose"].tick(now)
+        self.stream.push_pose(stamp_ns, p, q)
+
     def _on_pose(self, msg: PoseStamped) -> None:
         if not self.active:
-            return
-        if not self._check_world("pose", msg.header.frame_id):
             return
         try:
             p, q = cv.pose_from_msg(msg.pose)
         except ValueError as exc:
             self._reject("pose", str(exc))
+            self.frames.note_pose(False, time.monotonic(), str(exc))
             return
-        self.rates["pose"].tick()
-        self.stream.push_pose(cv.stamp_to_ns(msg.header.stamp), p, q)
+        self._accept_pose(msg.header.frame_id, cv.stamp_to_ns(msg.header.stamp), p, q)
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        """nav_msgs/Odometry: the pose of child_frame_id in header.frame_id; a child other than camera_frame is
+        joined to it through TF (a static mount)."""
+        if not self.active:
+            return
+        stamp = cv.stamp_to_ns(msg.header.stamp)
+        try:
+            p, q = cv.pose_from_msg(msg.pose.pose)
+            child = msg.child_frame_id
+            if child and child != self.frames.camera:
+                if self.tf is None:
+                    raise ValueError(f"child_frame_id {child!r} is not camera_frame {self.frames.camera!r}")
+                try:
+                    R, t = self.tf.lookup(child, self.frames.camera, stamp)
+                except LookupError as exc:
+                    raise ValueError(f"child_frame_id {child!r} is not camera_frame {self.frames.camera!r} and TF "
+                                     f"has no transform between them ({exc})") from None  # fmt: skip
+                Rc = np_quat_xyzw_to_mat(q)
+                p, q = Rc @ t + p, np_mat_to_quat_xyzw(Rc @ R)
+        except ValueError as exc:
+            self._reject("pose", str(exc))
+            self.frames.note_pose(False, time.monotonic(), str(exc))
+            return
+        self._accept_pose(msg.header.frame_id, stamp, p, q)
+
+    def _on_tf_update(self, stamps: list[int], children: set[str]) -> None:
+        """headset_pose_source tf: after each /tf message that moves camera_frame, its pose in the world at the
+        message's stamps (world_frame empty: the root of camera_frame's tree is adopted)."""
+        if not self.active or self.param("headset_pose_source") != "tf":
+            return
+        chain = self.tf.chain(self.frames.camera)
+        if len(chain) < 2 or not children.intersection(chain):
+            return
+        world = self.frames.world or chain[-1]
+        for stamp in stamps:
+            if stamp == 0:
+                continue
+            try:
+                R, t = self.tf.lookup(world, self.frames.camera, stamp)
+            except LookupError as exc:
+                self._reject("pose_frame_id", f"no TF {world} -> {self.frames.camera}: {exc}")
+                self.frames.note_pose(False, time.monotonic(), f"no TF {world} -> {self.frames.camera}: {exc}")
+                continue
+            self._accept_pose(world, stamp, t, np_mat_to_quat_xyzw(R))
+
+    # --- interactee and scene -------------------------------------------------------------------------------------
 
     def _on_interactee(self, msg) -> None:
         if not self.active:
             return
         arrival = time.monotonic()
-        frame_id = msg.header.frame_id
-        world, cam = self.param("world_frame"), self.param("camera_frame")
-        frame = {world: "world", cam: "camera", f"{cam}_optical": "optical"}.get(frame_id)
-        if frame is None:
-            self._reject("interactee_frame_id", f"frame_id {frame_id!r} is neither {world!r} nor {cam!r}")
+        stamp = cv.stamp_to_ns(msg.header.stamp)
+        if stamp == 0:
+            self._reject("interactee_stamp_zero", "header.stamp is 0")
+            return
+        if not self.frames.world and self.frames.camera_kind(msg.header.frame_id) is None:
+            self._pending_bodies.append(msg)  # the world frame comes with the first headset pose
+            return
+        try:
+            frame, rigid = self.frames.input_frame(msg.header.frame_id, stamp, "interactee")
+        except FrameRejected as exc:
+            self._reject("interactee_frame_id", str(exc))
             return
         try:
             seq = cv.smpl_from_msg(msg.smpl)
@@ -259,7 +408,8 @@ class SeemeCore:
         if not msg.body_id:
             self._reject("interactee", "empty body_id")
             return
-        stamp = cv.stamp_to_ns(msg.header.stamp)
+        if rigid is not None:
+            seq = body_frames.sequence_to_frame(seq, rigid[0], rigid[1], self.stream.body_model)
         self.rates["interactee"].tick(arrival)
         self.stream.push_interactee(stamp, msg.body_id, seq, frame)
         since_image = arrival - (self.last_image_wall if self.last_image_wall is not None else self.started_wall)
@@ -270,17 +420,31 @@ class SeemeCore:
                 self._push_frame(stamp, arrival)
 
     def _on_scene(self, msg: PointCloud2) -> None:
+        """Checks the frame here; the parsing, frame change and preparation run on the scene feed's thread."""
         if not self.active:
             return
-        if not self._check_world("scene", msg.header.frame_id):
+        stamp = cv.stamp_to_ns(msg.header.stamp)
+        frame_id = msg.header.frame_id
+        if not self.frames.world and self.frames.camera_kind(frame_id) is None:
+            self._pending_scene = msg  # the world frame comes with the first headset pose
             return
         try:
-            pts = cv.cloud_to_xyz(msg, self.param("max_scene_points"))
-        except ValueError as exc:
-            self._reject("scene", str(exc))
+            frame, rigid = self.frames.input_frame(frame_id, stamp, "scene")
+        except FrameRejected as exc:
+            self._reject("scene_frame_id", str(exc))
             return
+        if frame != "world":  # camera / optical: with the headset pose at the cloud's stamp (static: the origin)
+            pose = self.stream.pose_at(stamp)
+            R, t = (np.eye(3), np.zeros(3)) if pose is None else (np_quat_xyzw_to_mat(pose[1]), pose[0])
+            rigid = (R @ body_frames.R_BODY_FROM_OPTICAL if frame == "optical" else R, t)
+        max_points = self.param("max_scene_points")
         self.rates["scene"].tick()
-        self.stream.set_scene(pts)
+
+        def load():
+            pts = cv.cloud_to_xyz(msg, max_points)
+            return pts if rigid is None else pts @ rigid[0].T.astype(np.float32) + rigid[1].astype(np.float32)
+
+        self.scene_feed.submit(load)
 
     # --- outputs (worker thread) ----------------------------------------------------------------------------------
 
@@ -290,7 +454,7 @@ class SeemeCore:
 
     def _on_result(self, result: WindowResult) -> None:
         self.last_result = result
-        if not result.frames or not self.active or self.output is None:
+        if not result.frames or not self.active or self.output is None or self._withhold(len(result.frames)):
             return
         self.output.publish(result.frames)
         self.published_window += len(result.frames)
