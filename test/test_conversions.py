@@ -73,7 +73,11 @@ def test_smplx_body_pose_is_padded_and_betas_truncated():
         (lambda m: setattr(m, "global_orient", np.array([np.inf, 0, 0], np.float32)), "global_orient has non-finite"),
         (lambda m: setattr(m, "betas", [float("nan")] * 10), "betas has non-finite"),
         (lambda m: setattr(m, "betas", [0.0] * 400), "betas has 400"),
-        (lambda m: setattr(m, "transl", np.array([1e6, 0, 0], np.float32)), "10 km"),
+        (lambda m: setattr(m, "transl", np.array([1e6, 0, 0], np.float32)), "more than 10000 m"),
+        (lambda m: setattr(m, "body_pose", [1e30] * 69), "body_pose has an axis-angle component of 1e.30"),
+        (lambda m: setattr(m, "global_orient", np.array([1e30, 0, 0], np.float32)), "global_orient has an axis"),
+        (lambda m: setattr(m, "global_orient", np.array([0, 0, 26.0], np.float32)), "4 turns"),
+        (lambda m: setattr(m, "betas", [0.0] * 9 + [1e30]), "betas has a value of 1e.30"),
     ],
 )
 def test_smpl_rejects_bad_values(edit, reason):
@@ -81,6 +85,13 @@ def test_smpl_rejects_bad_values(edit, reason):
     edit(m)
     with pytest.raises(ValueError, match=reason):
         cv.smpl_from_msg(m)
+
+
+def test_unwrapped_rotations_within_four_turns_are_kept():
+    m = smpl_msg(np.random.default_rng(2))
+    m.global_orient = np.array([0.0, 0.0, 3 * 2 * np.pi + 0.3], np.float32)  # a heading integrated over 3 turns
+    seq = cv.smpl_from_msg(m)
+    assert seq.global_orient[0, 2] == pytest.approx(6 * np.pi + 0.3, rel=1e-6)
 
 
 def test_pose_parse_and_reject():
@@ -95,6 +106,8 @@ def test_pose_parse_and_reject():
     pose = cv.pose_to_msg([np.nan, 0, 0], [0, 0, 0, 1])
     with pytest.raises(ValueError, match="non-finite"):
         cv.pose_from_msg(pose)
+    with pytest.raises(ValueError, match="more than 10000 m"):
+        cv.pose_from_msg(cv.pose_to_msg([0, 3e38, 0], [0, 0, 0, 1]))
 
 
 def test_cloud_round_trip_and_nan_points_dropped():
@@ -219,3 +232,17 @@ def test_msg_texts_found():
     texts = bags.seeme_msg_texts()
     assert set(texts) == {f"seeme_msgs/msg/{n}" for n in bags.SEEME_MSG_NAMES}
     assert "SmplParams smpl" in texts["seeme_msgs/msg/WearerEstimate"]
+
+
+def test_big_endian_flag_over_little_endian_data_is_rejected():
+    pts = np.random.default_rng(5).uniform([-4, -4, 0], [4, 4, 2.5], (64_000, 3)).astype(np.float32)
+    msg = cv.xyz_to_cloud(pts, cv.make_header(0, "world"))
+    np.testing.assert_array_equal(cv.cloud_to_xyz(msg), pts)
+    msg.is_bigendian = True
+    with pytest.raises(ValueError, match="is_bigendian says big-endian but the data read as the other byte order"):
+        cv.cloud_to_xyz(msg)
+    far = pts.copy()
+    far[:1000] = 1e6  # 1.6 % of the points 1000 km away: rejected, but no byte-order claim
+    with pytest.raises(ValueError, match="1000 of 64000 points") as err:
+        cv.cloud_to_xyz(cv.xyz_to_cloud(far, cv.make_header(0, "world")))
+    assert "is_bigendian" not in str(err.value)

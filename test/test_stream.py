@@ -416,3 +416,74 @@ def test_track_to_world_equals_sequence_to_frame_per_sample():
         ref = seq[i] if name == "world" else frames.sequence_to_frame(seq[i], R, pos[i], OffsetBody())
         np.testing.assert_allclose(out.transl[i], ref.transl[0], atol=1e-5)
         np.testing.assert_allclose(np_aa_to_mat(out.global_orient[i]), np_aa_to_mat(ref.global_orient[0]), atol=1e-5)
+
+
+# --- the clock gate (live.clock) and the flush -------------------------------------------------------------------
+
+
+def run_all(stream, estimator, jobs):
+    out = []
+    for job in jobs:
+        out += stream.run(job, estimator).frames
+    return out
+
+
+@pytest.mark.parametrize("outlier", [0, T0 - 10 * 10**9, 2_147_483_000 * 10**9])  # stamp 0, 10 s back, 2038
+def test_one_outlier_stamp_is_rejected_without_reset(estimator, outlier):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    jobs = feed(s, 22)
+    assert s.push_frame(outlier, arrival=time.monotonic()) is None  # among normal frames
+    jobs += feed(s, 12, start=22)
+    frames = run_all(s, estimator, jobs)
+    assert s.counters.resets == 0 and s.counters.frames == 34
+    assert (s.counters.unstamped_frames, s.counters.outlier_frames) == ((1, 0) if outlier == 0 else (0, 1))
+    # every accepted frame is published (windows end at 15, 19, ... 31), nothing dropped; 32, 33 by the flush
+    assert [f.index for f in frames] == list(range(32)) and s.counters.frames_dropped == 0
+    assert [f.index for f in s.run(s.flush(), estimator).frames] == [32, 33]
+    assert s.flush() is None  # flushed once
+
+
+def test_sustained_jump_back_is_a_new_timeline_and_drops_are_counted(estimator):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2, new_timeline_frames=5), estimator.window_cfg)
+    run_all(s, estimator, feed(s, 18))  # windows at 15 (frames 0..15 published); 16, 17 wait
+    jobs = feed(s, 4, start=0)  # the bag looped: four agreeing outliers are not yet a timeline
+    assert jobs == [] and s.counters.resets == 0 and s.counters.outlier_frames == 4
+    jobs = feed(s, 16, start=4)  # the fifth restarts the stream with all five
+    assert s.counters.resets == 1 and s.counters.outlier_frames == 0
+    assert s.counters.frames_dropped == 2  # frames 16 and 17 of the old timeline, which no window published
+    frames = run_all(s, estimator, jobs)
+    assert [f.stamp_ns for f in frames] == [T0 + i * DT_NS for i in range(20)]  # the replayed frames 0..4 too
+
+
+def test_forward_gap_without_wall_time_joins_the_timeline():
+    from seeme_ros.live.clock import FrameGate
+
+    g = FrameGate()
+    got = [g.check(T0 + i * DT_NS, 0.0, 1.0, 3).kind for i in range(3)]
+    jump = T0 + 100 * 10**9  # 100 s later, offline (arrival 0 throughout): outliers until three agree
+    got += [g.check(jump + i * DT_NS, 0.0, 1.0, 3).kind for i in range(3)]
+    assert got == ["accept"] * 3 + ["outlier", "outlier", "join"]
+    # with wall time to match, the same gap is simply accepted
+    g = FrameGate()
+    assert g.check(T0, 0.0, 1.0, 3).kind == "accept" and g.check(T0 + 100 * 10**9, 100.0, 1.0, 3).kind == "accept"
+    assert g.check(T0, 100.1, 1.0, 3).kind == "outlier"
+
+
+def test_every_stamp_zero_publishes_nothing(estimator):
+    s = WindowStream(StreamConfig(stride=1, num_inference_steps=2), estimator.window_cfg)
+    steps = [s.step(0, arrival=time.monotonic()) for _ in range(40)]
+    assert all(st.job is None and st.verdict == "unstamped" for st in steps)
+    assert s.counters.unstamped_frames == 40 and s.counters.frames == 0 and s.flush() is None
+
+
+def test_flush_pads_a_stream_shorter_than_the_window(estimator):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    assert feed(s, 7, bodies={"a": body(2.0, 0.0)}) == []  # 7 of 16 frames: no window would ever come
+    job = s.flush()
+    assert len(job.indices) == 16 and job.indices[:9] == list(range(-9, 0)) and np.all(np.diff(job.stamps_ns) > 0)
+    r = s.run(job, estimator)
+    assert [f.index for f in r.frames] == list(range(7)) and r.used_interactee
+    assert s.counters.flushes == 1 and s.counters.frames_published == 7
+    jobs = feed(s, 12, start=7)  # more frames: the stream goes on, nothing published twice
+    frames = run_all(s, estimator, jobs) + s.run(s.flush(), estimator).frames
+    assert [f.index for f in frames] == list(range(7, 19))

@@ -139,7 +139,8 @@ class TfBuffer:
         if stamp_ns == 0:
             stamps = [t for t in (self.newest_ns(source, common), self.newest_ns(target, common)) if t is not None]
             stamp_ns = min(stamps) if stamps else 0
-        return compose(inverse(self._to_ancestor(target, common, stamp_ns)), self._to_ancestor(source, common, stamp_ns))
+        up = self._to_ancestor(source, common, stamp_ns)
+        return compose(inverse(self._to_ancestor(target, common, stamp_ns)), up)
 
 
 def apply_to_pose(tf: Rigid, position, quat_xyzw) -> tuple[np.ndarray, np.ndarray]:
