@@ -89,8 +89,7 @@ class Harness:
             self.ex.spin_once(timeout_sec=0.01)
         return pred()
 
-    def wait_connected(self, timeout: float = 10.0) -> None:
-        subs = ("/headset/image", "/headset/pose", "/interactee/body")
+    def wait_connected(self, timeout: float = 10.0, subs=("/headset/image", "/headset/pose", "/interactee/body")):
         assert self.spin_until(lambda: all(self.drv.count_subscribers(t) >= 1 for t in subs), timeout)
         assert self.spin_until(lambda: self.drv.count_publishers("/wearer/estimate") >= 1, timeout)
         self.spin_for(0.3)  # let matching settle on both sides
@@ -275,3 +274,171 @@ def test_bad_checkpoint_keeps_node_up(ros, tmp_path):
     finally:
         node.shutdown()
         node.destroy_node()
+
+
+# --- frames, TF in and out, stamps, flush -----------------------------------------------------------------------
+
+
+def tf_msg(stamp_ns: int, parent: str, child: str, pos, quat=(0.0, 0.0, 0.0, 1.0)):
+    from geometry_msgs.msg import Quaternion as Q
+    from geometry_msgs.msg import Transform, TransformStamped, Vector3
+    from tf2_msgs.msg import TFMessage
+
+    t = Transform(translation=Vector3(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
+                  rotation=Q(x=quat[0], y=quat[1], z=quat[2], w=quat[3]))  # fmt: skip
+    return TFMessage(transforms=[TransformStamped(header=cv.make_header(stamp_ns, parent), child_frame_id=child,
+                                                  transform=t)])  # fmt: skip
+
+
+def send_in_frames(h, i, pose_frame="map", body_frame="map", pose=True, image=True):
+    t = h.stamp(i)
+    if pose:
+        h.pub_pose.publish(PoseStamped(header=cv.make_header(t, pose_frame),
+                                       pose=cv.pose_to_msg([0.01 * i, 0, 1.6], [0, 0, 0, 1])))  # fmt: skip
+    if body_frame:
+        h.pub_body.publish(h.body_msg(i, frame_id=body_frame))
+    if image:
+        img = Image(header=cv.make_header(t, "headset_optical"), height=4, width=4, encoding="rgb8", step=12)
+        img.data = bytes(48)
+        h.pub_image.publish(img)
+
+
+def stream_in_frames(h, n, **kw) -> list[int]:
+    sent = []
+    for i in range(h.frame, h.frame + n):
+        send_in_frames(h, i, **kw)
+        sent.append(h.stamp(i))
+        h.spin_for(1 / 30)
+    h.frame += n
+    return sent
+
+
+def test_empty_world_frame_adopts_map_from_the_first_pose(ros, ckpt):
+    from tf2_msgs.msg import TFMessage
+
+    assert settings.default("world_frame") == ""
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, flush_timeout=0.3)))
+    tfs: list = []
+    h.drv.create_subscription(TFMessage, "/tf", tfs.append, 100)
+    try:
+        h.wait_connected()
+        h.pub_scene.publish(cv.xyz_to_cloud(np.random.default_rng(0).uniform([-4, -4, 0], [4, 4, 2.5], (2000, 3)),
+                                            cv.make_header(h.stamp(0), "map")))  # before any pose: kept
+        h.spin_for(0.2)
+        sent = stream_in_frames(h, 22)
+        # 22 frames, windows at 15 and 19; 20 and 21 come from the flush after 0.3 s without frames
+        assert h.spin_until(lambda: len(h.estimates) >= 22, 20), len(h.estimates)
+        assert stamps_of(h.estimates) == sent and h.node.core.stream.counters.flushes == 1
+        e = h.estimates[-1]
+        assert e.header.frame_id == "map" and e.used_interactee and e.used_scene
+        assert h.node.core.rejected == {}, h.node.core.rejected
+        assert h.spin_until(lambda: "adopted" in h.last_diag().get("world frame", ""), 3)
+        # /tf out: the 24 joint frames of the newest estimate, children of the world frame
+        assert h.spin_until(lambda: bool(tfs), 3)
+        last = tfs[-1].transforms
+        assert len(last) == 24 and {t.header.frame_id for t in last} == {"map"}
+        assert last[0].child_frame_id == "wearer/pelvis"
+    finally:
+        h.close()
+
+
+def test_rejected_poses_withhold_estimates_and_diagnostics_say_why(ros, ckpt):
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, world_frame="world")))
+    try:
+        h.wait_connected()
+        stream_in_frames(h, 30, pose_frame="map", body_frame="headset")  # a driver in map, world_frame world
+        h.spin_for(0.5)
+        core = h.node.core
+        assert h.estimates == [] and core.withheld > 0 and core.rejected["pose_frame_id"] >= 25
+        assert h.spin_until(lambda: any(s.level == s.ERROR and "headset poses arrive but are rejected" in s.message
+                                        for d in h.diags for s in d.status), 3)  # fmt: skip
+        status = [s for d in h.diags for s in d.status][-1]
+        assert "world_frame" in status.message and "'map'" in status.message
+        # the same driver with a TF world -> map: poses are moved through TF and estimates come
+        from seeme_ros.ros.tf_listener import TF_STATIC_QOS
+
+        pub = h.drv.create_publisher(type(tf_msg(0, "a", "b", [0, 0, 0])), "/tf_static", TF_STATIC_QOS)
+        pub.publish(tf_msg(0, "world", "map", [10.0, 0.0, 0.0]))
+        h.spin_for(0.3)
+        sent = stream_in_frames(h, 20, pose_frame="map", body_frame="headset")
+        assert h.spin_until(lambda: bool(h.estimates) and stamps_of(h.estimates)[-1] == sent[-4], 20)
+        assert h.estimates[-1].header.frame_id == "world" and h.estimates[-1].used_interactee
+        joints_x = np.mean([p.x for p in h.estimates[-1].joints])
+        assert 9.0 < joints_x < 13.0  # the wearer is near the headset, 10 m along world x
+    finally:
+        h.close()
+
+
+def test_no_pose_at_all_keeps_the_static_camera(ros, ckpt):
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4)))
+    try:
+        h.wait_connected()
+        sent = stream_in_frames(h, 16, pose=False, body_frame="headset")
+        assert h.spin_until(lambda: len(h.estimates) >= 16, 20)
+        assert stamps_of(h.estimates) == sent and h.estimates[-1].header.frame_id == "headset"
+        assert h.node.core.withheld == 0
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize("source", ["tf", "odometry"])
+def test_headset_pose_from_tf_or_odometry(ros, ckpt, source):
+    from nav_msgs.msg import Odometry
+
+    from seeme_ros.ros.tf_listener import TF_QOS
+
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=4, headset_pose_source=source)))
+    pub_tf = h.drv.create_publisher(type(tf_msg(0, "a", "b", [0, 0, 0])), "/tf", TF_QOS)
+    pub_odom = h.drv.create_publisher(Odometry, "/headset/odom", qos.POSE)
+    try:
+        pose_topic = "/tf" if source == "tf" else "/headset/odom"
+        h.wait_connected(subs=("/headset/image", pose_topic, "/interactee/body"))
+        sent = []
+        for i in range(16):  # a client that publishes no PoseStamped: TF (map -> odom -> headset) or odometry
+            t = h.stamp(i)
+            if source == "tf":
+                tm = tf_msg(t, "map", "odom", [1.0, 0.0, 0.0])
+                tm.transforms += tf_msg(t, "odom", "headset", [0.01 * i, 0.0, 1.6]).transforms
+                pub_tf.publish(tm)
+            else:
+                od = Odometry(header=cv.make_header(t, "odom"), child_frame_id="headset")
+                od.pose.pose = cv.pose_to_msg([1.0 + 0.01 * i, 0.0, 1.6], [0, 0, 0, 1])
+                pub_odom.publish(od)
+            h.spin_for(0.005)
+            send_in_frames(h, i, pose=False, body_frame="headset")
+            sent.append(t)
+            h.spin_for(1 / 30)
+        assert h.spin_until(lambda: len(h.estimates) >= 16, 20)
+        core = h.node.core
+        assert stamps_of(h.estimates) == sent and core.rates["pose"].count >= 14, core.rejected
+        assert core.last_result.pose_mode == "tracked"
+        world = "map" if source == "tf" else "odom"  # tf: the root of headset's tree; odometry: its header frame
+        assert core.frames.adopted == world and h.estimates[-1].header.frame_id == world
+        pelvis = h.estimates[-1].joints[0]
+        assert abs(pelvis.x - 1.15) < 1.5  # near the headset, 1 m along x
+    finally:
+        h.close()
+
+
+def test_every_message_stamped_zero_publishes_nothing_and_diagnostics_say_so(ros, ckpt):
+    h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=1)))
+    try:
+        h.wait_connected()
+        for _ in range(40):
+            img = Image(header=cv.make_header(0, "headset_optical"), height=4, width=4, encoding="rgb8", step=12)
+            img.data = bytes(48)
+            h.pub_image.publish(img)
+            h.pub_pose.publish(PoseStamped(header=cv.make_header(0, "world"), pose=cv.pose_to_msg([0, 0, 1.6],
+                                                                                                 [0, 0, 0, 1])))
+            m = h.body_msg(0)
+            m.header.stamp = cv.ns_to_stamp(0)
+            h.pub_body.publish(m)
+            h.spin_for(1 / 30)
+        h.spin_for(0.5)
+        assert h.estimates == []
+        assert h.spin_until(lambda: any(s.level == s.ERROR and "header.stamp 0" in s.message
+                                        for d in h.diags[-2:] for s in d.status), 3)  # fmt: skip
+        d = h.last_diag()
+        assert int(d["unstamped frames (stamp 0)"]) >= 30 and int(d["rejected interactee_stamp_zero"]) >= 30
+    finally:
+        h.close()
