@@ -220,6 +220,9 @@ def parse_args(argv=None):
     live.add_argument("-p", "--param", action="append", default=[], metavar="NAME=VALUE",
                       help="seeme_node parameter override for every config (repeatable), e.g. -p torch_threads=1")
     live.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
+    from seeme_ros.ros import soak  # seeme-bench soak: its own module
+
+    soak.add_arguments(sub)
     child = sub.add_parser("_child", help=argparse.SUPPRESS)
     child.add_argument("spec")
     child.add_argument("result")
@@ -232,6 +235,10 @@ def parse_args(argv=None):
 def main(argv=None) -> int:
     args = parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.command == "soak":
+        from seeme_ros.ros import soak
+
+        return soak.run(args)
     if args.command == "_child":
         row = run_child(json.loads(args.spec))
         Path(args.result).write_text(json.dumps(row))
