@@ -74,10 +74,10 @@ def run(args) -> int:
     for text in ([f"checkpoint:={args.checkpoint}"] if args.checkpoint else []) + [p.replace("=", ":=", 1)
                                                                                    for p in args.param]:  # fmt: skip
         cmd += ["-p", text]
-    env = dict(os.environ)
-    if args.node_pythonpath:
-        env["PYTHONPATH"] = args.node_pythonpath
-    node = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    env, cwd = dict(os.environ), None
+    if args.node_pythonpath:  # `python -m` puts the working directory first on sys.path: run it from there too
+        env["PYTHONPATH"] = cwd = args.node_pythonpath
+    node = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     rclpy.init()
     drv = rclpy.create_node("seeme_soak_client")
     sent: dict[int, float] = {}  # stamp -> publish time (monotonic)
