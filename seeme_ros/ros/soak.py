@@ -127,6 +127,10 @@ def run(args) -> int:
         t_end = time.monotonic() + 1.0
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.05)
+        if drv.count_publishers("/wearer/estimate") > 1:
+            print("seeme-bench soak: another seeme_node is on this ROS domain; set a free ROS_DOMAIN_ID",
+                  file=sys.stderr)  # fmt: skip
+            return 1
         dt = 1.0 / args.rate
         n_frames = int(round(args.minutes * 60 * args.rate))
         t0_ns = time.time_ns()
