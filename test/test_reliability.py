@@ -91,21 +91,22 @@ def test_fuzzed_inputs_of_every_class_leave_good_input_estimated(h):
     core = h.node.core
     sent = h.stream_frames(16)
     h.send_scene()
+    assert h.spin_until(lambda: core.stream.has_scene, 5)  # (a newer cloud would replace it while it waits)
     t = h.stamp(h.frame)
     for m in fuzz_clouds(rng, t):
         h.pub_scene.publish(m)
         h.spin_for(0.01)
-    for m in fuzz_images(rng, t):  # images are the clock: outliers are rejected, the rest are frames
-        h.pub_image.publish(m)
-    for m in fuzz_poses(rng, t):
-        h.pub_pose.publish(m)
-    for m in fuzz_bodies(h, rng):
-        h.pub_body.publish(m)
-    h.spin_for(0.3)
+    for pub, msgs in ((h.pub_image, fuzz_images(rng, t)), (h.pub_pose, fuzz_poses(rng, t)),
+                      (h.pub_body, fuzz_bodies(h, rng))):  # fmt: skip
+        for m in msgs:  # images are the clock: outliers are rejected, the rest are frames
+            pub.publish(m)
+            h.spin_for(0.005)  # (the topics keep 10: a burst would lose messages before the node sees them)
     for k in range(200):  # many body ids, each seen once
         h.pub_body.publish(h.body_msg(h.frame, body_id=f"id{k}", x=3.0 + k))
+        h.spin_for(0.002)
     h.spin_for(0.3)
-    h.frame += 20  # fuzzed image stamps were within +-10 s: continue past them (a gap with wall time to match)
+    assert len(core.stream._bodies) >= 150  # (the node took them: ids are kept until they age out)
+    h.frame += 400  # fuzzed image stamps were within +-10 s (some moved the clock on): continue 13 s later
     more = h.stream_frames(24)
     assert h.spin_until(lambda: bool(h.estimates) and stamps_of(h.estimates)[-1] == more[-1], 20), core.rejected
     got = stamps_of(h.estimates)
@@ -113,8 +114,15 @@ def test_fuzzed_inputs_of_every_class_leave_good_input_estimated(h):
     assert h.estimates[-1].used_interactee and h.estimates[-1].interactee_id == "a"
     assert core.worker.errors == 0 and not core.errors
     assert h.spin_until(lambda: core.scene_feed.idle(), 5) and core.stream.has_scene  # the good scene stayed
-    assert core.rejected["scene"] >= N_FUZZ - 3 and core.rejected["interactee"] + core.rejected[
-        "interactee_stamp_zero"] >= N_FUZZ // 2 and core.rejected["pose"] + core.rejected["pose_frame_id"] >= 10
+    # every cloud received (a depth-1 latched topic may lose some in a burst) is accounted for: rejected, skipped
+    # (a newer one came while it waited), unchanged, or prepared
+    feed = core.scene_feed
+    received = core.rates["scene"].count
+    assert received >= N_FUZZ * 2 // 3 and core.rejected["scene"] + feed.skipped + feed.unchanged + feed.prepared \
+        == received  # fmt: skip
+    assert core.rejected["scene"] >= N_FUZZ // 2, (core.rejected, feed.skipped, feed.prepared)
+    assert core.rejected["interactee"] + core.rejected["interactee_stamp_zero"] >= N_FUZZ // 2
+    assert core.rejected["pose"] + core.rejected["pose_frame_id"] >= N_FUZZ // 2
 
 
 def test_input_gaps_are_bridged_and_the_last_frames_flushed(h):
