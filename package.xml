@@ -18,9 +18,12 @@
   <depend>geometry_msgs</depend>
   <depend>visualization_msgs</depend>
   <depend>diagnostic_msgs</depend>
+  <depend>nav_msgs</depend>
+  <depend>tf2_msgs</depend>
   <depend>seeme_msgs</depend>
 
   <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>tf2_ros_py</exec_depend>  <!-- TF lookups on a full install; without it seeme_ros.live.tf -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -50,8 +50,8 @@ def test_ros_message_packages_imported_by_the_code_are_declared():
                 top = name.split(".")[0]
                 if top.endswith("_msgs") or top == "rclpy":
                     imported.add(top)
-    # tf2_msgs is optional (used only when a full ROS install provides it).
-    assert imported - {"tf2_msgs"} <= deps, imported - deps
+    # (tf2_msgs: a full ROS install's, or built into the venv by `make setup` from msg_vendor/tf2_msgs)
+    assert imported <= deps, imported - deps
 
 
 def test_interface_package_manifest():

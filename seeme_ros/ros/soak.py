@@ -197,6 +197,15 @@ def run(args) -> int:
         print(f"{m:>6} {nf:>7} {ne:>9} {p50:>8.0f} {p95:>8.0f} {mx:>8.0f}")
     print(f"frames sent {len(sent)}, estimates {len(got)} (missing {len(sent) - len(got)}, duplicates {dup[0]}); "
           f"latency p50 {_pct(lat_all, 50):.0f} ms, p95 {_pct(lat_all, 95):.0f} ms, p99 {_pct(lat_all, 99):.0f} ms")
+    order = sorted(sent)
+    missing = [k for k, st in enumerate(order) if st not in got]
+    if missing:
+        runs, a = [], missing[0]
+        for prev, cur in zip(missing, [*missing[1:], None], strict=True):
+            if cur != prev + 1:
+                runs.append(f"{a}-{prev}" if prev != a else str(a))
+                a = cur
+        print(f"missing frames (index from 0): {', '.join(runs[:20])}{' ...' if len(runs) > 20 else ''}")
     if rss_ok:
         print(f"node RSS (MB): first {rss_ok[0]:.0f}, last {rss_ok[-1]:.0f}, max {max(rss_ok):.0f}")
     d = diag[0]
