@@ -32,18 +32,31 @@ def prepare(points: np.ndarray, max_points: int):
     """open3d cloud of a world cloud, voxel-downsampled until it has at most ``max_points`` points."""
     import open3d as o3d
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-    if len(pcd.points) <= max_points:
-        return pcd
-    pts = np.asarray(pcd.points)
-    extent = np.maximum(pts.max(0) - pts.min(0), 1e-3)
-    # start at the voxel that would give max_points on a filled surface of this extent, grow until it fits
-    voxel = max(float(np.sqrt(np.prod(np.sort(extent)[1:]) / max_points)), 1e-3)
-    down = pcd.voxel_down_sample(voxel)
-    while len(down.points) > max_points:
-        voxel *= 1.5
-        down = pcd.voxel_down_sample(voxel)
-    return down
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(pts) > max_points:
+        extent = np.maximum(pts.max(0) - pts.min(0), 1e-3)
+        # start at the voxel that would give max_points on a filled surface of this extent, grow until it fits
+        voxel = max(float(np.sqrt(np.prod(np.sort(extent)[1:]) / max_points)), 1e-3)
+        down = voxel_down_sample(pts, voxel)
+        while len(down) > max_points:
+            voxel *= 1.5
+            down = voxel_down_sample(pts, voxel)
+        pts = down
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+
+
+def voxel_down_sample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """The mean point of every occupied voxel (open3d's ``voxel_down_sample`` rule: the grid starts half a voxel below
+    the minimum), sorted by voxel. numpy instead of open3d because open3d holds the GIL for the whole call (850 ms
+    for 200,000 points on this project's 2 cores, stalling the executor and the window thread); numpy's sort and
+    bincount take about 120 ms here and release it."""
+    lo = points.min(0) - voxel / 2
+    q = np.floor((points - lo) / voxel).astype(np.int64)
+    dims = q.max(0) + 1
+    key = (q[:, 0] * dims[1] + q[:, 1]) * dims[2] + q[:, 2]
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sums = np.stack([np.bincount(inv, points[:, k], len(counts)) for k in range(3)], axis=1)
+    return sums / counts[:, None]
 
 
 def crop(pcd, anchors: np.ndarray, radius: float) -> np.ndarray | None:
