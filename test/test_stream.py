@@ -487,3 +487,53 @@ def test_flush_pads_a_stream_shorter_than_the_window(estimator):
     jobs = feed(s, 12, start=7)  # more frames: the stream goes on, nothing published twice
     frames = run_all(s, estimator, jobs) + s.run(s.flush(), estimator).frames
     assert [f.index for f in frames] == list(range(7, 19))
+
+
+def test_scene_feed_prepares_off_thread_skips_unchanged_and_rate_limits(estimator):
+    from seeme_ros.live.scene_feed import SceneFeed
+
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2, scene_downsample_points=5000), estimator.window_cfg)
+    interval = [0.0]
+    errors = []
+    feed = SceneFeed(s, lambda: interval[0], errors.append)
+    try:
+        cloud = np.random.default_rng(0).uniform([-3, -3, 0], [3, 3, 2.5], (20_000, 3)).astype(np.float32)
+        feed.submit(lambda: cloud)
+        assert feed.wait_idle(10) and s.has_scene and feed.prepared == 1
+        assert len(s._scene.prepared.points) <= 5000  # prepared before any window asks for it
+        feed.submit(lambda: cloud.copy())  # the same cloud again (a re-sent latched cloud): not prepared again
+        assert feed.wait_idle(10) and feed.prepared == 1 and feed.unchanged == 1
+        version = s._scene.version
+
+        def bad():
+            raise ValueError("point cloud is empty")
+
+        feed.submit(bad)  # a bad cloud is rejected and the good one stays
+        assert feed.wait_idle(10) and feed.rejected == 1 and errors and s._scene.version == version
+        interval[0] = 0.5  # rate limit: of five clouds in a burst, the newest wins, after the interval
+        t0 = time.monotonic()
+        for k in range(5):
+            feed.submit(lambda k=k: cloud + k)
+        assert feed.wait_idle(10)
+        assert feed.prepared == 2 and feed.skipped >= 3 and time.monotonic() - t0 >= 0.4
+        np.testing.assert_allclose(s._scene.points, cloud + 4)
+        r = s.run(feed_frames := feed_jobs(s), estimator)
+        assert r.used_scene and feed_frames.scene.version == s._scene.version
+    finally:
+        feed.stop()
+
+
+def feed_jobs(stream):
+    return feed(stream, 16)[-1]
+
+
+def test_voxel_down_sample_matches_open3d():
+    import open3d as o3d
+
+    from seeme_ros.live.scene import voxel_down_sample
+
+    pts = np.random.default_rng(1).uniform([-5, -5, 0], [5, 5, 2.5], (20_000, 3))
+    ref = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(0.3).points)
+    ours = voxel_down_sample(pts, 0.3)
+    assert ours.shape == ref.shape
+    np.testing.assert_allclose(ours[np.lexsort(ours.T)], ref[np.lexsort(ref.T)], atol=1e-12)
