@@ -195,7 +195,8 @@ def run(args) -> int:
     print(f"{'minute':>6} {'frames':>7} {'estimates':>9} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8}")
     for m, nf, ne, p50, p95, mx in rows:
         print(f"{m:>6} {nf:>7} {ne:>9} {p50:>8.0f} {p95:>8.0f} {mx:>8.0f}")
-    print(f"frames sent {len(sent)}, estimates {len(got)} (missing {len(sent) - len(got)}, duplicates {dup[0]}); "
+    print(f"frames sent {len(sent)}, estimates {len(got)} (missing {len(sent) - len(got)}: lost in transport (images "
+          f"are best-effort: the node's 'frames' below) or unestimated, duplicates {dup[0]}); "
           f"latency p50 {_pct(lat_all, 50):.0f} ms, p95 {_pct(lat_all, 95):.0f} ms, p99 {_pct(lat_all, 99):.0f} ms")
     order = sorted(sent)
     missing = [k for k, st in enumerate(order) if st not in got]
@@ -209,7 +210,8 @@ def run(args) -> int:
     if rss_ok:
         print(f"node RSS (MB): first {rss_ok[0]:.0f}, last {rss_ok[-1]:.0f}, max {max(rss_ok):.0f}")
     d = diag[0]
-    keys = ("dropped frames", "dropped steps (superseded windows)", "window resets", "flushed windows (end of input)",
+    keys = ("frames", "frames published", "dropped frames", "dropped steps (superseded windows)", "window resets",
+            "flushed windows (end of input)",
             "scene clouds prepared", "scene clouds unchanged (not prepared again)",
             "scene clouds skipped (rate limit: scene_min_interval)", "world frame", "inference p50 (ms)")  # fmt: skip
     print("node diagnostics: " + "; ".join(f"{k}: {d[k]}" for k in keys if k in d) + f"; status: {d.get('message')}")
