@@ -116,3 +116,20 @@ def test_a_failing_window_is_counted_and_the_node_recovers(h):
     sent = h.stream_frames(32)
     assert h.spin_until(lambda: bool(h.estimates) and stamps_of(h.estimates)[-1] == sent[-1])
     assert core.errors["RuntimeError"] == 1 and core.worker.errors == 1
+
+
+def test_a_mis_flagged_cloud_keeps_the_good_scene(h):
+    core = h.node.core
+    h.send_scene()  # before any pose: kept until the world frame is adopted from the first one
+    h.stream_frames(16)
+    assert h.spin_until(lambda: core.stream.has_scene, 5)
+    assert h.spin_until(lambda: bool(h.estimates) and h.estimates[-1].used_scene, 10)
+    pts = np.random.default_rng(1).uniform([-4, -4, 0], [4, 4, 2.5], (64_000, 3))
+    bad = cv.xyz_to_cloud(pts, cv.make_header(h.stamp(h.frame), "world"))
+    bad.is_bigendian = True  # over little-endian data
+    h.pub_scene.publish(bad)
+    assert h.spin_until(lambda: core.rejected["scene"] == 1, 5)
+    n = len(h.estimates)
+    sent = h.stream_frames(8)
+    assert h.spin_until(lambda: stamps_of(h.estimates)[-1:] == sent[-1:], 10)
+    assert all(e.used_scene for e in h.estimates[n:]) and core.scene_feed.prepared == 1

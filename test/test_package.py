@@ -69,3 +69,14 @@ def test_console_scripts_exist_and_are_installed():
         module, func = target.split(":")
         assert callable(getattr(importlib.import_module(module), func)), target
         assert (bindir / name).exists(), f"{name} is declared in setup.py but not installed in {bindir} (make setup)"
+
+
+def test_vendored_tf2_msgs_manifest():
+    """msg_vendor/tf2_msgs (TFMessage only, built where no tf2_msgs is importable) keeps upstream's name and licence."""
+    pkg = parse_package(str(REPO / "msg_vendor" / "tf2_msgs" / "package.xml"))
+    pkg.validate()
+    assert pkg.name == "tf2_msgs" and pkg.get_build_type() == "ament_cmake" and pkg.licenses == ["BSD"]
+    assert (REPO / "msg_vendor" / "tf2_msgs" / "LICENSE").read_text().startswith("BSD 3-Clause License")
+    assert (REPO / "msg_vendor" / "COLCON_IGNORE").is_file()  # a colcon workspace uses the system tf2_msgs
+    msg = (REPO / "msg_vendor" / "tf2_msgs" / "msg" / "TFMessage.msg").read_text().split()
+    assert msg == ["geometry_msgs/TransformStamped[]", "transforms"]
