@@ -375,7 +375,7 @@ class SeemeCore:
             if stamp == 0:
                 continue
             try:
-                R, t = self.tf.lookup(world, self.frames.camera, stamp)
+                R, t = self.tf.lookup(world, self.frames.camera, stamp, own=True)
             except LookupError as exc:
                 self._reject("pose_frame_id", f"no TF {world} -> {self.frames.camera}: {exc}")
                 self.frames.note_pose(False, time.monotonic(), f"no TF {world} -> {self.frames.camera}: {exc}")

@@ -79,9 +79,10 @@ class TfListener:
         """``frame`` and its ancestors up to the root."""
         return self.own._ancestors(frame)
 
-    def lookup(self, target: str, source: str, stamp_ns: int) -> Rigid:
-        """source -> target coordinates at ``stamp_ns``; LookupError when unavailable."""
-        if self._tf2 is None:
+    def lookup(self, target: str, source: str, stamp_ns: int, own: bool = False) -> Rigid:
+        """source -> target coordinates at ``stamp_ns``; LookupError when unavailable. ``own``: from this module's
+        buffer even when tf2_ros is used (``on_update`` runs before tf2_ros's listener may have seen the message)."""
+        if self._tf2 is None or own:
             return self.own.lookup(target, source, stamp_ns)
         try:  # pragma: no cover - only with a full ROS install
             tr = self._tf2.lookup_transform(target, source, Time(nanoseconds=int(stamp_ns)))
