@@ -125,6 +125,8 @@ class SeemeCore:
         self.config_error = ""
         try:
             settings = params.read(self.node)
+            if settings.headset_pose_source == "tf" and TFMessage is None:
+                raise RuntimeError("headset_pose_source 'tf' needs tf2_msgs: run `make setup`")
             self._load_estimator(settings)
             self.stream = WindowStream(settings, self.estimator.window_cfg, self.estimator.body_model)
         except Exception as exc:  # noqa: BLE001 - any load failure is reported, the node stays up
@@ -171,8 +173,6 @@ class SeemeCore:
 
         if TFMessage is not None:
             self.tf = TfListener(n, settings.history, self._on_tf_update)
-        elif settings.headset_pose_source == "tf":
-            raise RuntimeError("headset_pose_source 'tf' needs tf2_msgs: run `make setup`")
         self.frames = WorldFrames(settings.world_frame, settings.camera_frame, self.tf)
         self.output = EstimatePublisher(n, self.lifecycle, self.frames.output_frame, self._count_published)
         self.output.marker_lifetime = settings.marker_lifetime
