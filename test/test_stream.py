@@ -460,3 +460,124 @@ def test_stream_uses_the_governors_level(estimator):
         for job in feed(w, 1, start=i):
             w.observe(job, w.run(job, estimator))
     assert str(w.governor.level) == "K=1 steps=1 stride=1" and w.stride == 1  # "window": the stride never grows
+
+
+# --- the clock gate (live.clock) and the flush -------------------------------------------------------------------
+
+
+def run_all(stream, estimator, jobs):
+    out = []
+    for job in jobs:
+        out += stream.run(job, estimator).frames
+    return out
+
+
+@pytest.mark.parametrize("outlier", [0, T0 - 10 * 10**9, 2_147_483_000 * 10**9])  # stamp 0, 10 s back, 2038
+def test_one_outlier_stamp_is_rejected_without_reset(estimator, outlier):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    jobs = feed(s, 22)
+    assert s.push_frame(outlier, arrival=time.monotonic()) is None  # among normal frames
+    jobs += feed(s, 12, start=22)
+    frames = run_all(s, estimator, jobs)
+    assert s.counters.resets == 0 and s.counters.frames == 34
+    assert (s.counters.unstamped_frames, s.counters.outlier_frames) == ((1, 0) if outlier == 0 else (0, 1))
+    # every accepted frame is published (windows end at 15, 19, ... 31), nothing dropped; 32, 33 by the flush
+    assert [f.index for f in frames] == list(range(32)) and s.counters.frames_dropped == 0
+    assert [f.index for f in s.run(s.flush(), estimator).frames] == [32, 33]
+    assert s.flush() is None  # flushed once
+
+
+def test_sustained_jump_back_is_a_new_timeline_and_drops_are_counted(estimator):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2, new_timeline_frames=5), estimator.window_cfg)
+    run_all(s, estimator, feed(s, 18))  # windows at 15 (frames 0..15 published); 16, 17 wait
+    jobs = feed(s, 4, start=0)  # the bag looped: four agreeing outliers are not yet a timeline
+    assert jobs == [] and s.counters.resets == 0 and s.counters.outlier_frames == 4
+    jobs = feed(s, 16, start=4)  # the fifth restarts the stream with all five
+    assert s.counters.resets == 1 and s.counters.outlier_frames == 0
+    assert s.counters.frames_dropped == 2  # frames 16 and 17 of the old timeline, which no window published
+    frames = run_all(s, estimator, jobs)
+    assert [f.stamp_ns for f in frames] == [T0 + i * DT_NS for i in range(20)]  # the replayed frames 0..4 too
+
+
+def test_forward_gap_without_wall_time_joins_the_timeline():
+    from seeme_ros.live.clock import FrameGate
+
+    g = FrameGate()
+    got = [g.check(T0 + i * DT_NS, 0.0, 1.0, 3).kind for i in range(3)]
+    jump = T0 + 100 * 10**9  # 100 s later, offline (arrival 0 throughout): outliers until three agree
+    got += [g.check(jump + i * DT_NS, 0.0, 1.0, 3).kind for i in range(3)]
+    assert got == ["accept"] * 3 + ["outlier", "outlier", "join"]
+    # with wall time to match, the same gap is simply accepted
+    g = FrameGate()
+    assert g.check(T0, 0.0, 1.0, 3).kind == "accept" and g.check(T0 + 100 * 10**9, 100.0, 1.0, 3).kind == "accept"
+    assert g.check(T0, 100.1, 1.0, 3).kind == "outlier"
+
+
+def test_every_stamp_zero_publishes_nothing(estimator):
+    s = WindowStream(StreamConfig(stride=1, num_inference_steps=2), estimator.window_cfg)
+    steps = [s.step(0, arrival=time.monotonic()) for _ in range(40)]
+    assert all(st.job is None and st.verdict == "unstamped" for st in steps)
+    assert s.counters.unstamped_frames == 40 and s.counters.frames == 0 and s.flush() is None
+
+
+def test_flush_pads_a_stream_shorter_than_the_window(estimator):
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2), estimator.window_cfg)
+    assert feed(s, 7, bodies={"a": body(2.0, 0.0)}) == []  # 7 of 16 frames: no window would ever come
+    job = s.flush()
+    assert len(job.indices) == 16 and job.indices[:9] == list(range(-9, 0)) and np.all(np.diff(job.stamps_ns) > 0)
+    r = s.run(job, estimator)
+    assert [f.index for f in r.frames] == list(range(7)) and r.used_interactee
+    assert s.counters.flushes == 1 and s.counters.frames_published == 7
+    jobs = feed(s, 12, start=7)  # more frames: the stream goes on, nothing published twice
+    frames = run_all(s, estimator, jobs) + s.run(s.flush(), estimator).frames
+    assert [f.index for f in frames] == list(range(7, 19))
+
+
+def test_scene_feed_prepares_off_thread_skips_unchanged_and_rate_limits(estimator):
+    from seeme_ros.live.scene_feed import SceneFeed
+
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=2, scene_downsample_points=5000), estimator.window_cfg)
+    interval = [0.0]
+    errors = []
+    feed = SceneFeed(s, lambda: interval[0], errors.append)
+    try:
+        cloud = np.random.default_rng(0).uniform([-3, -3, 0], [3, 3, 2.5], (20_000, 3)).astype(np.float32)
+        feed.submit(lambda: cloud)
+        assert feed.wait_idle(10) and s.has_scene and feed.prepared == 1
+        assert len(s._scene.prepared.points) <= 5000  # prepared before any window asks for it
+        feed.submit(lambda: cloud.copy())  # the same cloud again (a re-sent latched cloud): not prepared again
+        assert feed.wait_idle(10) and feed.prepared == 1 and feed.unchanged == 1
+        version = s._scene.version
+
+        def bad():
+            raise ValueError("point cloud is empty")
+
+        feed.submit(bad)  # a bad cloud is rejected and the good one stays
+        assert feed.wait_idle(10) and feed.rejected == 1 and errors and s._scene.version == version
+        interval[0] = 0.5  # rate limit: of five clouds in a burst, the newest wins, after the interval
+        t0 = time.monotonic()
+        for k in range(5):
+            feed.submit(lambda k=k: cloud + k)
+        assert feed.wait_idle(10)
+        assert feed.prepared == 2 and feed.skipped >= 3 and time.monotonic() - t0 >= 0.4
+        np.testing.assert_allclose(s._scene.points, cloud + 4)
+        r = s.run(feed_frames := feed_jobs(s), estimator)
+        assert r.used_scene and feed_frames.scene.version == s._scene.version
+    finally:
+        feed.stop()
+
+
+def feed_jobs(stream):
+    return feed(stream, 16)[-1]
+
+
+def test_voxel_down_sample_matches_open3d():
+    import open3d as o3d
+
+    from seeme_ros.live.scene import voxel_down_sample
+
+    pts = np.random.default_rng(1).uniform([-5, -5, 0], [5, 5, 2.5], (20_000, 3))
+    ref = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(0.3).points)
+    ours = voxel_down_sample(pts, 0.3)
+    assert ours.shape == ref.shape
+    np.testing.assert_allclose(ours[np.lexsort(ours.T)], ref[np.lexsort(ref.T)], atol=1e-12)

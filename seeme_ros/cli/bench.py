@@ -580,7 +580,15 @@ SUBCOMMANDS = {
              run_live),
     "sweep": ("per-window latency and MPJPE against K, steps, window length and scene points (table + PNG)",
               add_sweep_arguments, run_sweep),
+    "soak": ("seeme_node fed at --rate Hz for --minutes: estimates vs frames, latency per minute, RSS (ros/soak.py)",
+             lambda p: _soak().add_arguments(p), lambda args: _soak().run(args)),
 }  # fmt: skip
+
+
+def _soak():
+    from seeme_ros.ros import soak  # its own module (rclpy), imported when the subcommand runs
+
+    return soak
 
 
 def parse_args(argv=None):

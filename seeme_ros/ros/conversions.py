@@ -22,7 +22,11 @@ from seeme_ros.body.skeleton import JOINT_NAMES
 from seeme_ros.data.msgparse import (  # noqa: F401
     KNOWN_GENDERS,
     KNOWN_MODELS,
+    MAX_BAD_POINT_FRACTION,
+    MAX_BETA,
     MAX_BETAS,
+    MAX_ROTATION,
+    MAX_TRANSLATION,
     cloud_to_xyz,
     pose_from_msg,
     smpl_from_msg,
