@@ -20,6 +20,7 @@ from seeme_ros.model.scene_encoder import SceneEncoder, SceneEncoderConfig
 from seeme_ros.model.transformer import Stack
 
 CONDITIONS = ("interactee", "scene", "camera")
+GUIDANCE_EMBED_SCALE = 100.0  # w -> sinusoidal "timestep" w * 100 (guidance scales ~1-10 spread over the frequencies)
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,9 @@ class DenoiserConfig:
     dropout: float = 0.1
     use_interactee: bool = True
     use_scene: bool = True
+    # the guidance scale w as an input (an embedding added to the timestep token): a distilled few-step student
+    # (model/distill.py) samples with guidance in one batch instead of classifier-free guidance's two
+    guidance_embedding: bool = False
 
     def __post_init__(self) -> None:
         if self.d_model % self.heads:
@@ -92,6 +96,10 @@ class Denoiser(nn.Module):
             self.null["camera"] = nn.Parameter(torch.randn(1, d) * 0.02)
             self.type_emb["camera"] = nn.Parameter(torch.randn(1, d) * 0.02)
         self.time_type = nn.Parameter(torch.randn(1, d) * 0.02)
+        if cfg.guidance_embedding:
+            self.guidance_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
+            nn.init.zeros_(self.guidance_mlp[2].weight)  # a fresh student starts as its teacher
+            nn.init.zeros_(self.guidance_mlp[2].bias)
         self.blocks = Stack(d, cfg.heads, cfg.ff_dim, cfg.dropout, cfg.layers, cross=True)
         self.out_proj = nn.Linear(d, latent_dim)
         nn.init.zeros_(self.out_proj.weight)
@@ -123,12 +131,20 @@ class Denoiser(nn.Module):
             return torch.zeros(batch, 0, self.cfg.d_model, device=device)
         return torch.cat(tokens, dim=1)
 
-    def forward(self, z_t: torch.Tensor, t: torch.Tensor, cond_tokens: torch.Tensor) -> torch.Tensor:
-        """z_t (B, L, Dz) noisy normalised latent, t (B,) timesteps, cond_tokens (B, C, d) -> predicted noise."""
+    def forward(self, z_t: torch.Tensor, t: torch.Tensor, cond_tokens: torch.Tensor,
+                guidance: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+        """z_t (B, L, Dz) noisy normalised latent, t (B,) timesteps, cond_tokens (B, C, d) -> predicted noise.
+        guidance (B,) the guidance scale, for a model with `guidance_embedding` (required there, ignored otherwise)."""
         B, L = z_t.shape[0], self.latent_tokens
         if t.dim() == 0:
             t = t.expand(B)
-        time = self.time_mlp(timestep_embedding(t, self.cfg.d_model)).unsqueeze(1) + self.time_type
+        emb = self.time_mlp(timestep_embedding(t, self.cfg.d_model))
+        if self.cfg.guidance_embedding:
+            if guidance is None:
+                raise ValueError("this denoiser takes the guidance scale as an input (guidance_embedding)")
+            w = guidance.to(z_t.dtype).reshape(-1).expand(B)
+            emb = emb + self.guidance_mlp(timestep_embedding(w * GUIDANCE_EMBED_SCALE, self.cfg.d_model))
+        time = emb.unsqueeze(1) + self.time_type
         h = torch.cat([self.in_proj(z_t) + self.latent_pos, time, cond_tokens], dim=1)
         memory = torch.cat([time, cond_tokens], dim=1)
         h = self.blocks(h, memory)

@@ -23,8 +23,13 @@ class DiffusionConfig:
     beta_end: float = 0.012
     beta_schedule: Literal["scaled_linear", "linear", "squaredcos_cap_v2"] = "scaled_linear"
     prediction_type: Literal["epsilon"] = "epsilon"
-    sample_steps: int = 20  # default DDIM steps at inference
+    sample_steps: int = 20  # default sampling steps at inference
     eta: float = 0.0  # DDIM stochasticity (0 = deterministic DDIM)
+    # "ddim": an epsilon-prediction denoiser sampled by DDIM (guidance = classifier-free, two batches);
+    # "lcm": a latent consistency model distilled from one (model/distill.py): multistep consistency sampling on the
+    # teacher's `lcm_origin_steps`-step DDIM grid, the guidance scale an input of the network (one batch)
+    sampler: Literal["ddim", "lcm"] = "ddim"
+    lcm_origin_steps: int = 50
 
 
 def _kwargs(cfg: DiffusionConfig) -> dict:

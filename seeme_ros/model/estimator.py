@@ -6,20 +6,24 @@ Everything returned is in the window's canonical frame; `window.window_to_world`
 
 from __future__ import annotations
 
+import hashlib
+import warnings
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import roma
 import torch
+from scipy.spatial.transform import Rotation
 
 from seeme_ros.body.fk import BuiltinSkeleton
 from seeme_ros.body.params import NUM_BETAS, SmplSequence
-from seeme_ros.body.rotations import aa_to_mat, mat_to_aa
 from seeme_ros.model import SeeMe
 from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT, checkpoint_id, load_checkpoint
-from seeme_ros.model.denoiser import ConditionInputs
 from seeme_ros.model.diffusion import LatentDiffusion
+from seeme_ros.model.engine import ENGINES, TorchNets, fk_numpy, polar_rotation
+from seeme_ros.model.sampling import NumpySampler
 from seeme_ros.window import WindowInputs
 
 
@@ -42,14 +46,16 @@ class SmplSamples:
 @dataclass
 class Estimate:
     samples: SmplSamples
-    joints: np.ndarray  # (K, F, 24, 3)
-    mean: SmplSequence  # F frames: mean translation, chordal-mean rotations
-    mean_joints: np.ndarray  # (F, 24, 3): mean of the samples' joint positions
-    joint_std: np.ndarray  # (F, 24): RMS distance of the samples' joints to mean_joints; shape (0, 24) when K == 1
+    joints: np.ndarray  # (K, F, 24, 3) FK of the samples
+    mean: SmplSequence  # F frames: mean translation, chordal-mean rotations (the published point estimate)
+    mean_joints: np.ndarray  # (F, 24, 3) FK of `mean` (one batched FK call with the samples')
+    joint_std: np.ndarray  # (F, 24): RMS distance of the samples' joints to their mean; shape (0, 24) when K == 1
     latent: np.ndarray  # (K, D) raw VAE latents (same space as encode_motion), D = latent_tokens * latent_dim
     used_interactee: bool
     used_scene: bool
     used_camera: bool = False
+    mean_rotations: np.ndarray | None = None  # (F, 24, 3, 3) global joint rotations of `mean` (same FK call)
+    engine: str = ""  # "torch" or "onnx"
 
 
 def chordal_mean(rotmats: torch.Tensor, dim: int = 0) -> torch.Tensor:
@@ -57,10 +63,48 @@ def chordal_mean(rotmats: torch.Tensor, dim: int = 0) -> torch.Tensor:
     return roma.special_procrustes(rotmats.mean(dim=dim))
 
 
+def rotvecs(rotmats: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle, angle in [0, pi] (scipy)."""
+    shape = rotmats.shape[:-2]
+    r = Rotation.from_matrix(rotmats.reshape(-1, 3, 3), assume_valid=True)
+    return r.as_rotvec().reshape(*shape, 3).astype(np.float32)
+
+
+class _TokenCache:
+    """Condition tokens by the content of their input array (exact bytes): a scene or interactee window that did
+    not change between windows is not encoded again."""
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self.items: OrderedDict = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, name: str, raw: np.ndarray, compute):
+        key = (name, raw.shape, hashlib.blake2b(raw.tobytes(), digest_size=16).digest())
+        if key in self.items:
+            self.items.move_to_end(key)
+            self.hits += 1
+            return self.items[key]
+        self.misses += 1
+        value = compute(raw)
+        self.items[key] = value
+        if len(self.items) > self.size:
+            self.items.popitem(last=False)
+        return value
+
+
 class Estimator:
-    def __init__(self, model: SeeMe, metadata: dict | None = None, device="cpu", body_model=None, ckpt_id: str = ""):
+    """engine: "torch" (eager) or "onnx" (onnxruntime, model/onnx_engine.py; falls back to torch with a warning when
+    the export or onnxruntime fails, the reason in `engine_error`). engine_threads: onnxruntime intra-op threads.
+    onnx_cache: folder for the exported graphs (default: the user cache, see onnx_engine.cache_root)."""
+
+    def __init__(self, model: SeeMe, metadata: dict | None = None, device="cpu", body_model=None, ckpt_id: str = "",
+                 engine: str = "torch", engine_threads: int = 1, onnx_cache=None):  # fmt: skip
         if model.denoiser is None:
             raise ValueError("Estimator needs a model with a denoiser (a 'full' checkpoint)")
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         self.model = model.to(device).eval()
         self.cfg = model.cfg
         self.window_cfg = model.cfg.window
@@ -69,59 +113,82 @@ class Estimator:
         self.body_model = BuiltinSkeleton() if body_model is None else body_model
         self.checkpoint_id = ckpt_id
         self.diffusion = LatentDiffusion(model.cfg.diffusion)
+        self.sampler = NumpySampler(model.cfg.diffusion)
+        self.consistency = model.cfg.diffusion.sampler == "lcm"
         self.wearer_betas = np.zeros(NUM_BETAS, np.float32)  # used when estimate() gets no betas
         self.latent_size = model.cfg.vae.latent_tokens * model.cfg.vae.latent_dim
+        self._latent_mean = model.latent_mean.detach().float().cpu().numpy()
+        self._latent_std = float(model.latent_std)
+        self.tokens = _TokenCache()
+        self.engine_error = ""
+        self.nets = TorchNets(model, device)
+        if engine == "onnx":
+            from seeme_ros.model.onnx_engine import EngineUnavailable, OnnxNets
+
+            try:
+                self.nets = OnnxNets(model, ckpt_id, engine_threads, onnx_cache, device)
+            except EngineUnavailable as e:
+                self.engine_error = str(e)
+                warnings.warn(f"onnx engine unavailable, using the torch engine: {e}", stacklevel=2)
+        self.engine = self.nets.name
 
     @classmethod
-    def from_checkpoint(cls, path=None, device="cpu", body_model=None) -> Estimator:
+    def from_checkpoint(cls, path=None, device="cpu", body_model=None, engine: str = "torch", engine_threads: int = 1,
+                        onnx_cache=None) -> Estimator:  # fmt: skip
         """Load a 'full' checkpoint directory; path=None loads the shipped default checkpoint."""
         d = Path(DEFAULT_CHECKPOINT if path is None else path)
         model, meta = load_checkpoint(d, require_denoiser=True, device=device)
-        return cls(model, meta, device=device, body_model=body_model, ckpt_id=checkpoint_id(d))
+        return cls(model, meta, device=device, body_model=body_model, ckpt_id=checkpoint_id(d), engine=engine,
+                   engine_threads=engine_threads, onnx_cache=onnx_cache)  # fmt: skip
 
     # ---- conditions ----------------------------------------------------------------------------------------------
-    def _interactee_latent(self, seq: SmplSequence) -> torch.Tensor:
-        """(1, L, Dz) normalised posterior mean of an interactee window."""
-        dev = self.device
-        feat = self.model.features(
-            torch.as_tensor(seq.global_orient, device=dev),
-            torch.as_tensor(seq.body_pose, device=dev),
-            torch.as_tensor(seq.transl, device=dev),
-        )
-        mu, _ = self.model.vae.encode(feat[None])
-        return self.model.normalise_latent(mu)
+    def _token(self, name: str, raw: np.ndarray) -> np.ndarray:
+        return self.tokens.get(name, raw, lambda r: self.nets.condition_token(name, r))
+
+    def _interactee_mu(self, seq: SmplSequence) -> np.ndarray:
+        f32 = lambda a: np.ascontiguousarray(a, np.float32)[None]  # noqa: E731
+        go, bp, tr = f32(seq.global_orient), f32(seq.body_pose), f32(seq.transl)
+        key = np.concatenate([go.ravel(), bp.ravel(), tr.ravel()])
+        return self.tokens.get("interactee_motion", key, lambda _: self.nets.encode(go, bp, tr))
 
     def _conditions(self, win: WindowInputs, use_interactee: bool, use_scene: bool, use_camera: bool = True):
+        """(1, C, d) condition tokens of the window (null tokens for absent / ablated conditions), used flags."""
         dcfg = self.cfg.denoiser
         F = self.window_cfg.frames
-        cond = ConditionInputs()
+        raw: dict[str, np.ndarray] = {}
         used = {"interactee": False, "scene": False, "camera": False}
         if dcfg.use_interactee and use_interactee and win.interactee is not None:
             if len(win.interactee) != F:
                 raise ValueError(f"window interactee has {len(win.interactee)} frames, the model expects {F}")
-            cond.interactee = self._interactee_latent(win.interactee)
+            raw["interactee"] = self._interactee_mu(win.interactee)
             used["interactee"] = True
         if dcfg.use_scene and use_scene and win.scene is not None:
             pts = np.asarray(win.scene, np.float32)
             if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
                 raise ValueError(f"window scene has shape {pts.shape}, expected (N, 3)")
-            cond.scene = torch.as_tensor(pts, device=self.device)[None]
+            raw["scene"] = np.ascontiguousarray(pts[None])
             used["scene"] = True
         if self.window_cfg.use_camera_trajectory and use_camera and win.camera is not None:
             cam = np.asarray(win.camera, np.float32)
             if cam.shape != (F, 9):
                 raise ValueError(f"window camera has shape {cam.shape}, expected ({F}, 9)")
-            cond.camera = torch.as_tensor(cam, device=self.device)[None]
+            raw["camera"] = np.ascontiguousarray(cam[None])
             used["camera"] = True
-        return cond, used
+        toks = [self._token(c, raw[c]) if c in raw else self.nets.null_token(c) for c in self.model.denoiser.conditions]
+        d = self.cfg.denoiser.d_model
+        tokens = np.concatenate(toks, axis=1) if toks else np.zeros((1, 0, d), np.float32)
+        return tokens, used
+
+    def _unconditional(self) -> np.ndarray:
+        toks = [self.nets.null_token(c) for c in self.model.denoiser.conditions]
+        return np.concatenate(toks, axis=1) if toks else np.zeros((1, 0, self.cfg.denoiser.d_model), np.float32)
 
     # ---- inference -----------------------------------------------------------------------------------------------
-    @torch.inference_mode()
     def estimate(
         self,
         win: WindowInputs,
         num_samples: int = 1,
-        steps: int = 20,
+        steps: int | None = 20,
         guidance: float = 1.0,
         seed: int = 0,
         warm_start: np.ndarray | None = None,
@@ -131,78 +198,94 @@ class Estimator:
         use_camera: bool = True,
         betas: np.ndarray | None = None,
     ) -> Estimate:
-        """Sample `num_samples` wearer motions for one window (deterministic for a given seed).
+        """Sample `num_samples` wearer motions for one window in one batch (deterministic for a given seed).
 
-        guidance: classifier-free guidance scale (1.0 = off; > 1 doubles the denoiser batch). warm_start: a (D,) raw
-        latent (e.g. `encode_motion` of the previous estimate moved into this window) to start DDIM from at strength
-        `warm_strength` (SDEdit). use_interactee / use_scene / use_camera = False ablate a condition (null token; the
-        camera only matters for models trained with it). betas: the
-        wearer's shape for FK (default `self.wearer_betas`)."""
+        steps: sampling steps (0 or None: the checkpoint's `diffusion.sample_steps`). guidance: the guidance scale
+        (1.0 = off); for a DDIM checkpoint classifier-free guidance (> 1 doubles the denoiser batch), for a distilled
+        consistency checkpoint (`diffusion.sampler: lcm`) an input of the network (no second batch). warm_start: a
+        (D,) raw latent (e.g. `encode_motion` of the previous estimate moved into this window) to start from at
+        strength `warm_strength` (SDEdit). use_interactee / use_scene / use_camera = False ablate a condition (null
+        token; the camera only matters for models trained with it). betas: the wearer's shape for FK (default
+        `self.wearer_betas`)."""
         if num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+        steps = int(steps or self.cfg.diffusion.sample_steps)
         K, L, Dz = num_samples, self.cfg.vae.latent_tokens, self.cfg.vae.latent_dim
-        model = self.model
-        cond, used = self._conditions(win, use_interactee, use_scene, use_camera)
-        tokens = model.denoiser.encode_conditions(cond, 1)
-        uncond = model.denoiser.encode_conditions(ConditionInputs(), 1) if guidance != 1.0 else None
+        tokens, used = self._conditions(win, use_interactee, use_scene, use_camera)
+        nets = self.nets
+        cond = np.repeat(tokens, K, axis=0)
+        if self.consistency or guidance == 1.0:
+            w = np.full(K, guidance, np.float32) if nets.guided_input else None
 
-        def eps_fn(x, t):
-            if uncond is None:
-                return model.denoiser(x, t, tokens.expand(x.shape[0], -1, -1))
-            both = torch.cat([tokens.expand(K, -1, -1), uncond.expand(K, -1, -1)], dim=0)
-            e_c, e_u = model.denoiser(torch.cat([x, x], 0), t, both).chunk(2)
-            return e_u + guidance * (e_c - e_u)
+            def denoise(x, t):
+                return nets.denoise(x, np.full(K, t, np.int64), cond, w)
+
+        else:
+            uncond = self._unconditional()
+            both = np.concatenate([cond, np.repeat(uncond, K, axis=0)], axis=0)
+            w2 = np.full(2 * K, guidance, np.float32) if nets.guided_input else None
+
+            def denoise(x, t):
+                e = nets.denoise(np.concatenate([x, x], 0), np.full(2 * K, t, np.int64), both, w2)
+                e_c, e_u = e[:K], e[K:]
+                return e_u + guidance * (e_c - e_u)
 
         gen = torch.Generator().manual_seed(int(seed))
-        noise = torch.randn((K, L, Dz), generator=gen).to(self.device)
+        noise = torch.randn((K, L, Dz), generator=gen).numpy()
         warm = None
         if warm_start is not None:
-            w = torch.as_tensor(np.asarray(warm_start, np.float32), device=self.device)
-            if w.numel() != L * Dz:
-                raise ValueError(f"warm_start has {w.numel()} values, the latent has {L * Dz}")
-            warm = model.normalise_latent(w.reshape(1, L, Dz))
-        z = self.diffusion.sample(eps_fn, noise, steps, warm_start=warm, strength=warm_strength, generator=gen)
-        z = model.denormalise_latent(z)
-        feat = model.vae.decode(z)
-        go, bp, tr = model.params(feat)
-        return self._package(go, bp, tr, z, used, betas)
+            w0 = np.asarray(warm_start, np.float32)
+            if w0.size != L * Dz:
+                raise ValueError(f"warm_start has {w0.size} values, the latent has {L * Dz}")
+            warm = (w0.reshape(1, L, Dz) - self._latent_mean) / self._latent_std
+        z = self.sampler.run(denoise, noise, steps, warm_start=warm, strength=warm_strength, generator=gen)
+        rot, aa, tr = nets.decode(z)
+        latent = z * self._latent_std + self._latent_mean
+        return self._package(rot, aa, tr, latent, used, betas)
 
-    def _package(self, go, bp, tr, z, used, betas) -> Estimate:
-        K = go.shape[0]
+    def _package(self, rot, aa, tr, latent: np.ndarray, used: dict, betas) -> Estimate:
+        """rot (K, F, 24, 3, 3) local rotations, aa their axis-angle, tr (K, F, 3): the mean sequence, and FK of the
+        K samples and the mean in one batched call (numpy for the built-in skeleton, else the body model's)."""
+        K = rot.shape[0]
         b = np.asarray(self.wearer_betas if betas is None else betas, np.float32).reshape(NUM_BETAS)
-        bt = torch.as_tensor(b, device=go.device)
-        joints, _ = self.body_model.forward(go, bp, tr, bt)
-        rot = aa_to_mat(torch.cat([go.unsqueeze(-2), bp], dim=-2))  # (K, F, 24, 3, 3)
-        mean_aa = mat_to_aa(chordal_mean(rot, dim=0)) if K > 1 else mat_to_aa(rot[0])
-        mean_tr = tr.mean(0)
-        mean_j = joints.mean(0)
-        std = ((joints - mean_j).pow(2).sum(-1).mean(0).sqrt()) if K > 1 else joints.new_zeros((0, 24))
-        mean_seq = SmplSequence(
-            mean_aa[:, 0].cpu().numpy(), mean_aa[:, 1:].cpu().numpy(), mean_tr.cpu().numpy(), b.copy()
-        )
+        mean_rot = polar_rotation(rot.mean(0)) if K > 1 else rot[0]
+        mean_aa = rotvecs(mean_rot) if K > 1 else aa[0]
+        rot_all = np.concatenate([rot, mean_rot[None]], 0)
+        aa_all = np.concatenate([aa, mean_aa[None]], 0)
+        tr_all = np.concatenate([tr, tr.mean(0, keepdims=True)], 0).astype(np.float32)
+        if isinstance(self.body_model, BuiltinSkeleton):
+            rest = self.body_model.rest_joints(torch.from_numpy(b).double()).numpy()
+            joints, grots = fk_numpy(rot_all, tr_all, rest)
+        else:
+            with torch.no_grad():
+                j, r = self.body_model.forward(torch.from_numpy(aa_all[:, :, 0]), torch.from_numpy(aa_all[:, :, 1:]),
+                                               torch.from_numpy(tr_all), torch.from_numpy(b))  # fmt: skip
+            joints, grots = j.float().numpy(), r.float().numpy()
+        sj = joints[:K]
+        if K > 1:
+            std = np.sqrt(((sj - sj.mean(0)) ** 2).sum(-1).mean(0)).astype(np.float32)
+        else:
+            std = np.zeros((0, 24), np.float32)
+        mean_seq = SmplSequence(aa_all[K, :, 0].copy(), aa_all[K, :, 1:].copy(), tr_all[K].copy(), b.copy())
         return Estimate(
-            samples=SmplSamples(go.cpu().numpy(), bp.cpu().numpy(), tr.cpu().numpy(), b.copy()),
-            joints=joints.float().cpu().numpy(),
+            samples=SmplSamples(aa_all[:K, :, 0], aa_all[:K, :, 1:], tr_all[:K], b.copy()),
+            joints=sj,
             mean=mean_seq,
-            mean_joints=mean_j.float().cpu().numpy(),
-            joint_std=std.float().cpu().numpy(),
-            latent=z.reshape(K, -1).float().cpu().numpy(),
+            mean_joints=joints[K],
+            joint_std=std,
+            latent=latent.reshape(K, -1).astype(np.float32),
             used_interactee=used["interactee"],
             used_scene=used["scene"],
             used_camera=used["camera"],
+            mean_rotations=grots[K],
+            engine=self.engine,
         )
 
-    @torch.inference_mode()
     def encode_motion(self, seq_canonical: SmplSequence) -> np.ndarray:
         """Posterior-mean VAE latent (D,) of an F-frame canonical motion (for warm starts between windows)."""
         F = self.window_cfg.frames
         if len(seq_canonical) != F:
             raise ValueError(f"encode_motion: {len(seq_canonical)} frames, the model expects {F}")
-        dev = self.device
-        feat = self.model.features(
-            torch.as_tensor(seq_canonical.global_orient, device=dev),
-            torch.as_tensor(seq_canonical.body_pose, device=dev),
-            torch.as_tensor(seq_canonical.transl, device=dev),
-        )
-        mu, _ = self.model.vae.encode(feat[None])
-        return mu.reshape(-1).float().cpu().numpy()
+        f32 = lambda a: np.ascontiguousarray(a, np.float32)[None]  # noqa: E731
+        mu = self.nets.encode(f32(seq_canonical.global_orient), f32(seq_canonical.body_pose), f32(seq_canonical.transl))
+        return mu.reshape(-1).astype(np.float32)
