@@ -2,6 +2,7 @@
 
     seeme-train vae --config train/vae --episodes 200 --out runs/vae
     seeme-train denoiser --config train/denoiser --vae runs/vae --out runs/full
+    seeme-train distill --config train/distill --out runs/lcm     (few-step student, model/distill.py)
 
 Data: windows cut from synthetic episodes of the train split (`data/windows.py`), validation on the val split with
 `seeme_ros.metrics.window_metrics`. Logs: tqdm progress, `log.csv` and TensorBoard events in the output directory.
@@ -417,6 +418,11 @@ def build_config(args) -> tuple[TrainConfig, dict]:
 
 
 def main(argv=None) -> int:
+    rest = sys.argv[1:] if argv is None else list(argv)
+    if rest[:1] == ["distill"]:  # latent consistency distillation lives in model/distill.py
+        from seeme_ros.model.distill import main as distill_main
+
+        return distill_main(rest[1:])
     args = parse_args(argv)
     try:
         cfg, overrides = build_config(args)

@@ -31,9 +31,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
 import torch
-import torch.nn.functional as F
 
 from seeme_ros.config import ConfigError, load_dataclass, load_yaml, to_dict
 from seeme_ros.data.windows import ConditionedDataset, DataConfig, build_windows, load_episodes, synthetic_config
@@ -166,14 +164,16 @@ class ConsistencyObjective:
 
 
 def git_commit() -> str | None:
+    """HEAD of the source tree, "-dirty" with uncommitted changes; None outside a git checkout."""
     import subprocess
 
+    def git(*a):
+        r = subprocess.run(["git", *a], cwd=Path(__file__).resolve().parent, capture_output=True, text=True, timeout=5)
+        return r.stdout.strip() if r.returncode == 0 else None
+
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
-                             text=True, timeout=5)  # fmt: skip
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=Path(__file__).resolve().parent, capture_output=True, text=True, timeout=5)  # fmt: skip
-        return (out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")) if out.returncode == 0 else None
+        head = git("rev-parse", "HEAD")
+        return head and head + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
     except (OSError, subprocess.SubprocessError):
         return None
 
@@ -257,14 +257,23 @@ def run(args) -> int:
 
     def metadata(step: int, loss: float) -> dict:
         return {
-            "teacher": {"checkpoint_id": tid, "dir": str(teacher_dir), "step": tmeta.get("step"),
-                        "git_commit": tmeta.get("git_commit")},  # fmt: skip
+            "teacher": {
+                "checkpoint_id": tid,
+                "dir": str(teacher_dir),
+                "step": tmeta.get("step"),
+                "git_commit": tmeta.get("git_commit"),
+            },  # fmt: skip
             "method": "latent consistency distillation (LCM / MotionLCM) from the teacher's guided DDIM, guidance "
             "scale as a network input",
             "distill_config": to_dict(cfg),
             "overrides": overrides,
-            "data": {"source": cfg.data.source, "train_episodes": cfg.data.episodes, "train_windows": len(ws),
-                     "stride": cfg.data.stride, "noise_variants": cfg.data.noise_variants},  # fmt: skip
+            "data": {
+                "source": cfg.data.source,
+                "train_episodes": cfg.data.episodes,
+                "train_windows": len(ws),
+                "stride": cfg.data.stride,
+                "noise_variants": cfg.data.noise_variants,
+            },  # fmt: skip
             "seed": args.seed,
             "step": step,
             "metrics": {"train/consistency_loss": loss},
