@@ -96,6 +96,108 @@ def gil_share(est, win, K, steps, guidance, seconds=1.5) -> float:
     return run(True) / idle
 
 
+def one_graph_vs_pieces(est, K: int, steps: int, guidance: float, repeats: int, tmp: Path) -> tuple[float, float]:
+    """Median ms of the sampling loop + decoder for one window: onnx pieces (one denoiser call per step, numpy math
+    between them) vs the whole unrolled sampler exported as one ONNX graph (timesteps baked in)."""
+    import onnxruntime as ort
+    from torch import nn
+
+    from seeme_ros.model.engine import DecodeGraph
+
+    model, sampler, lcm = est.model, est.sampler, est.consistency
+    ts = [int(t) for t in sampler.timesteps(steps)]
+    al = [float(a) for a in sampler.alphas]
+    T = est.cfg.diffusion.train_steps
+    cfg_guided = not lcm and guidance != 1.0
+
+    class Unrolled(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.den, self.dec = model.denoiser, DecodeGraph(model)
+
+        def forward(self, noise, renoise, cond, uncond, w):
+            x = noise
+            ones = torch.ones_like(noise[:, 0, 0], dtype=torch.int64)
+            for i, t in enumerate(ts):
+                a = al[t]
+                if cfg_guided:
+                    e_c, e_u = self.den(
+                        torch.cat([x, x]), torch.cat([ones, ones]) * t, torch.cat([cond, uncond])
+                    ).chunk(2)
+                    eps = e_u + w * (e_c - e_u)
+                else:
+                    eps = self.den(x, ones * t, cond, w.expand(x.shape[0]) if lcm else None)
+                x0 = (x - (1 - a) ** 0.5 * eps) / a**0.5
+                if lcm:
+                    from seeme_ros.model.sampling import consistency_boundary
+
+                    cs, co = (float(c) for c in consistency_boundary(t))
+                    x0 = cs * x + co * x0
+                    if i < len(ts) - 1:
+                        an = al[ts[i + 1]]
+                        x = an**0.5 * x0 + (1 - an) ** 0.5 * renoise[i]
+                elif i < len(ts) - 1:
+                    tp = t - T // steps
+                    ap = al[tp] if tp >= 0 else al[0]
+                    x = ap**0.5 * x0 + (1 - ap) ** 0.5 * eps
+            return self.dec(x0)
+
+    L, Dz = est.cfg.vae.latent_tokens, est.cfg.vae.latent_dim
+    cond, _ = est._conditions(window(est), True, True)
+    condK = np.repeat(cond, K, 0)
+    uncK = np.repeat(est._unconditional(), K, 0)
+    noise = np.random.default_rng(0).normal(size=(K, L, Dz)).astype(np.float32)
+    ren = np.random.default_rng(1).normal(size=(max(1, steps - 1), K, L, Dz)).astype(np.float32)
+    w = np.array(guidance, np.float32)
+    path = tmp / f"unrolled_K{K}_S{steps}.onnx"
+    mod = Unrolled().eval()
+    with torch.no_grad():
+        args = tuple(torch.from_numpy(a) for a in (noise, ren, condK, uncK, w))
+        torch.onnx.export(mod, args, str(path), input_names=["noise", "renoise", "cond", "uncond", "w"],
+                          output_names=["rot", "aa", "transl"], opset_version=17, dynamo=False)  # fmt: skip
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = est.nets.threads
+    so.inter_op_num_threads = 1
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    names = [i.name for i in sess.get_inputs()]
+    feed = {
+        n: a
+        for n, a in zip(("noise", "renoise", "cond", "uncond", "w"), (noise, ren, condK, uncK, w), strict=True)
+        if n in names
+    }
+    nets = est.nets
+    gen = torch.Generator().manual_seed(0)
+    wK = np.full(K, guidance, np.float32) if nets.guided_input else None
+
+    def pieces():
+        if cfg_guided:
+            both = np.concatenate([condK, uncK])
+
+            def den(x, t):
+                e = nets.denoise(np.concatenate([x, x]), np.full(2 * K, t, np.int64), both)
+                return e[K:] + guidance * (e[:K] - e[K:])
+        else:
+
+            def den(x, t):
+                return nets.denoise(x, np.full(K, t, np.int64), condK, wK)
+
+        return nets.decode(sampler.run(den, noise, steps, generator=gen))
+
+    whole = lambda: sess.run(None, feed)  # noqa: E731
+    res = []
+    for f in (pieces, whole):
+        f()
+    tp, tw = [], []
+    for _ in range(repeats):
+        for f, acc in ((pieces, tp), (whole, tw)):
+            t = time.perf_counter()
+            f()
+            acc.append((time.perf_counter() - t) * 1e3)
+    res = (float(np.median(tp)), float(np.median(tw)))
+    return res
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", default=None)
@@ -105,6 +207,7 @@ def main(argv=None) -> int:
     p.add_argument("--ks", default="1,4")
     p.add_argument("--steps", default="1,2,4,20")
     p.add_argument("--no-gil", action="store_true")
+    p.add_argument("--one-graph", action="store_true", help="also compare onnx pieces with one unrolled-sampler graph")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     from seeme_ros.model.estimator import Estimator
@@ -126,6 +229,16 @@ def main(argv=None) -> int:
             (tm, tp), (om, op) = r["torch"], r[onnx.engine]
             print(f"{K:>3} {S:>5} | {tm:7.2f} / {tp:6.2f} | {om:7.2f} / {op:6.2f} | {tm / om:5.2f}x", flush=True)
     print(cpu_line())
+    if args.one_graph and onnx.engine == "onnx":
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            print("sampling loop + decoder only, ms (median): onnx pieces vs the whole sampler as one graph")
+            for K in (int(k) for k in args.ks.split(",")):
+                for S in (int(s) for s in args.steps.split(",")):
+                    pc, wh = one_graph_vs_pieces(onnx, K, S, g, args.repeats, Path(tmp))
+                    print(f"  K={K} steps={S}: pieces {pc:6.2f}, one graph {wh:6.2f}", flush=True)
+        print(cpu_line())
     if not args.no_gil:
         for K, S in ((4, 4), (4, 20)):
             share = {e.engine: gil_share(e, win, K, S, g) for e in (eager, onnx)}

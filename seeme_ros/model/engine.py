@@ -126,16 +126,23 @@ def fk_numpy(rot: np.ndarray, transl: np.ndarray, rest: np.ndarray) -> tuple[np.
     return np.moveaxis(J, 0, -2) + transl[..., None, :], np.moveaxis(G, 0, -3)
 
 
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """np.cross for (..., 3) without its per-call argument handling (a few us each, called 18 times per window)."""
+    u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
+    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0], -1)
+
+
 def polar_rotation(m: np.ndarray, iters: int = 6) -> np.ndarray:
     """The rotation nearest (Frobenius) to each 3x3 matrix (..., 3, 3): the chordal mean's projection. Newton's polar
     iteration X <- (X + X^-T) / 2 (X^-T from cofactors), SVD (with the determinant fixed to +1) for the matrices
     where it does not converge (near-singular or reflected means of widely spread samples)."""
     x = m.astype(np.float64)
     for _ in range(iters):
-        c0, c1, c2 = (np.cross(x[..., :, a], x[..., :, b]) for a, b in ((1, 2), (2, 0), (0, 1)))
-        det = (x[..., :, 0] * c0).sum(-1)
-        safe = np.where(np.abs(det) < 1e-6, 1.0, det)
-        x = 0.5 * (x + np.stack([c0, c1, c2], -1) / safe[..., None, None])
+        a, b, c = x[..., 0, :], x[..., 1, :], x[..., 2, :]  # rows; cof(X) rows are cross products of rows
+        cof = np.stack([_cross(b, c), _cross(c, a), _cross(a, b)], -2)
+        det = (a * cof[..., 0, :]).sum(-1)
+        x = 0.5 * (x + cof / np.where(np.abs(det) < 1e-6, 1.0, det)[..., None, None])
     err = np.abs(np.swapaxes(x, -1, -2) @ x - np.eye(3)).max((-1, -2))
     bad = (err > 1e-10) | (np.linalg.det(x) < 0)  # not converged to float64 precision: SVD
     if bad.any():

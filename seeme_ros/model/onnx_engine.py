@@ -156,6 +156,10 @@ class OnnxNets:
                               stacklevel=3)  # fmt: skip
         self.providers = providers
         self._null = null_tokens(model)
+        if any(p.device.type != "cpu" for p in model.parameters()):
+            import copy
+
+            model = copy.deepcopy(model).cpu().eval()  # the exporter traces on the CPU; the estimator keeps its model
         graphs = _graphs(model)
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
