@@ -188,7 +188,7 @@ class Estimator:
         self,
         win: WindowInputs,
         num_samples: int = 1,
-        steps: int | None = 20,
+        steps: int | None = None,
         guidance: float = 1.0,
         seed: int = 0,
         warm_start: np.ndarray | None = None,
@@ -200,13 +200,13 @@ class Estimator:
     ) -> Estimate:
         """Sample `num_samples` wearer motions for one window in one batch (deterministic for a given seed).
 
-        steps: sampling steps (0 or None: the checkpoint's `diffusion.sample_steps`). guidance: the guidance scale
-        (1.0 = off); for a DDIM checkpoint classifier-free guidance (> 1 doubles the denoiser batch), for a distilled
-        consistency checkpoint (`diffusion.sampler: lcm`) an input of the network (no second batch). warm_start: a
-        (D,) raw latent (e.g. `encode_motion` of the previous estimate moved into this window) to start from at
-        strength `warm_strength` (SDEdit). use_interactee / use_scene / use_camera = False ablate a condition (null
-        token; the camera only matters for models trained with it). betas: the wearer's shape for FK (default
-        `self.wearer_betas`)."""
+        steps: sampling steps (None or 0, the default: the checkpoint's `diffusion.sample_steps`).
+        guidance: the guidance scale (1.0 = off); for a DDIM checkpoint classifier-free guidance (> 1 doubles the
+        denoiser batch), for a distilled consistency checkpoint (`diffusion.sampler: lcm`) an input of the network (no
+        second batch). warm_start: a (D,) raw latent (e.g. `encode_motion` of the previous estimate moved into this
+        window) to start from at strength `warm_strength` (SDEdit). use_interactee / use_scene / use_camera = False
+        ablate a condition (null token; the camera only matters for models trained with it). betas: the wearer's
+        shape for FK (default `self.wearer_betas`)."""
         if num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}")
         steps = int(steps or self.cfg.diffusion.sample_steps)
