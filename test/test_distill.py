@@ -97,3 +97,19 @@ def test_distill_command_ships_a_student_the_estimator_samples(tmp_path, capsys)
 def test_distill_rejects_a_bad_teacher(tmp_path, capsys):
     rc = train_cli.main(["distill", "--out", str(tmp_path / "o"), "--teacher", str(tmp_path / "missing")])
     assert rc == 2 and "checkpoint directory not found" in capsys.readouterr().err
+
+
+def test_shipped_distilled_checkpoint():
+    """checkpoints/default_lcm: the consistency student of checkpoints/default, sampled in its own few steps."""
+    d = DEFAULT_CHECKPOINT.parent / "default_lcm"
+    est = Estimator.from_checkpoint(d)
+    assert est.consistency and est.cfg.denoiser.guidance_embedding
+    assert est.metadata["teacher"]["checkpoint_id"] == checkpoint_id(DEFAULT_CHECKPOINT)
+    teacher_cfg = load_checkpoint(DEFAULT_CHECKPOINT)[0].cfg
+    assert est.cfg.vae == teacher_cfg.vae and est.cfg.window == teacher_cfg.window  # same VAE and windows
+    assert sum(p.stat().st_size for p in d.iterdir()) < 8_000_000
+    from test_engine import _window
+
+    out = est.estimate(_window(est), num_samples=4, guidance=3.0, seed=0)  # steps: the checkpoint's own
+    assert np.isfinite(out.joints).all() and out.used_interactee and out.used_scene
+    assert out.joint_std.shape == (est.window_cfg.frames, 24)

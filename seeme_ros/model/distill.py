@@ -255,6 +255,8 @@ def run(args) -> int:
     params = [p for p in student.denoiser.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=0.0)
 
+    commit = git_commit()  # the source this run started from (HEAD may move while it trains)
+
     def metadata(step: int, loss: float) -> dict:
         return {
             "teacher": {
@@ -277,7 +279,7 @@ def run(args) -> int:
             "seed": args.seed,
             "step": step,
             "metrics": {"train/consistency_loss": loss},
-            "git_commit": git_commit(),
+            "git_commit": commit,
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
 
