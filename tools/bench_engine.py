@@ -51,17 +51,19 @@ def window(est, seed=0):
 
 
 def time_windows(ests, win, K, steps, guidance, repeats, fresh_scene):
-    """Median / p90 ms per window for each estimator, interleaved. fresh_scene: perturb the scene every call (no
-    token-cache hit, as in a stream whose window frame moves)."""
+    """Median / p90 ms per window for each estimator, interleaved. fresh_scene: perturb the scene and the interactee
+    every call (no token-cache hit, as in a stream whose window frame moves)."""
     out = {e.engine: [] for e in ests}
     for e in ests:  # warm-up
         e.estimate(win, num_samples=K, steps=steps, guidance=guidance, seed=0)
     for r in range(repeats):
         w = win
-        if fresh_scene:
+        if fresh_scene:  # as in a stream: every window has a new canonical scene crop and interactee window
             from dataclasses import replace
 
-            w = replace(win, scene=win.scene + np.float32(1e-4 * (r + 1)))
+            eps = np.float32(1e-4 * (r + 1))
+            inter = replace(win.interactee, transl=win.interactee.transl + eps)
+            w = replace(win, scene=win.scene + eps, interactee=inter)
         for e in ests:
             t = time.perf_counter()
             e.estimate(w, num_samples=K, steps=steps, guidance=guidance, seed=r)
@@ -221,7 +223,8 @@ def main(argv=None) -> int:
     print(cpu_line())
     win = window(eager)
     g = args.guidance
-    print(f"guidance {g}; ms per window, median / p90 over {args.repeats} interleaved runs; new scene each run")
+    print(f"guidance {g}; ms per window, median / p90 over {args.repeats} interleaved runs; new scene and interactee "
+          "each run")  # fmt: skip
     print(f"{'K':>3} {'steps':>5} | {'torch':>15} | {'onnx':>15} | speed-up")
     for K in (int(k) for k in args.ks.split(",")):
         for S in (int(s) for s in args.steps.split(",")):
