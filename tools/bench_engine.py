@@ -200,6 +200,28 @@ def one_graph_vs_pieces(est, K: int, steps: int, guidance: float, repeats: int, 
     return res
 
 
+def ort_share(est, win, K, steps, guidance, repeats=20) -> float:
+    """Share of a window's wall time spent inside onnxruntime's InferenceSession.run (the GIL is released there)."""
+    inside = [0.0]
+    run = est.nets._run
+
+    def timed(*a):
+        t = time.perf_counter()
+        try:
+            return run(*a)
+        finally:
+            inside[0] += time.perf_counter() - t
+
+    est.nets._run = timed
+    try:
+        t0 = time.perf_counter()
+        for r in range(repeats):
+            est.estimate(win, num_samples=K, steps=steps, guidance=guidance, seed=r)
+        return inside[0] / (time.perf_counter() - t0)
+    finally:
+        est.nets._run = run
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", default=None)
@@ -245,6 +267,9 @@ def main(argv=None) -> int:
     if not args.no_gil:
         for K, S in ((4, 4), (4, 20)):
             share = {e.engine: gil_share(e, win, K, S, g) for e in (eager, onnx)}
+            if onnx.engine == "onnx":
+                print(f"onnx, K={K}, steps={S}: {ort_share(onnx, win, K, S, g) * 100:.0f} % of the window inside "
+                      "InferenceSession.run (GIL released)")  # fmt: skip
             print(
                 f"GIL free while windows run (K={K}, steps={S}): a Python thread progresses at "
                 + ", ".join(f"{k} {v * 100:.0f} %" for k, v in share.items())
