@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import roma
 import torch
 from scipy.spatial.transform import Rotation
 
@@ -58,11 +57,6 @@ class Estimate:
     engine: str = ""  # "torch" or "onnx"
 
 
-def chordal_mean(rotmats: torch.Tensor, dim: int = 0) -> torch.Tensor:
-    """Rotation average minimising the chordal (Frobenius) distance: projection of the arithmetic mean onto SO(3)."""
-    return roma.special_procrustes(rotmats.mean(dim=dim))
-
-
 def rotvecs(rotmats: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 3) axis-angle, angle in [0, pi] (scipy)."""
     shape = rotmats.shape[:-2]
@@ -72,7 +66,8 @@ def rotvecs(rotmats: np.ndarray) -> np.ndarray:
 
 class _TokenCache:
     """Condition tokens by the content of their input array (exact bytes): a scene or interactee window that did
-    not change between windows is not encoded again."""
+    not change between windows is not encoded again. Assumes fixed weights (an Estimator is built per evaluation
+    during training, see cli/train.py validate_denoiser)."""
 
     def __init__(self, size: int = 4):
         self.size = size
