@@ -5,6 +5,8 @@
   ros__parameters:
     checkpoint: ""              # "" = the shipped checkpoint (seeme_ros/checkpoints/default)
     device: cpu                 # cpu | cuda | auto
+    engine: onnx                # onnx | torch
+    engine_threads: 1
     window_frames: 0            # 0 = the checkpoint's window (60 frames)
     stride: 2                   # a new window every 2nd frame; a busy worker skips windows (newest wins)
     between_frames: window      # window = frames between windows wait for the next window that covers them (in

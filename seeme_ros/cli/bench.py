@@ -25,7 +25,6 @@ one line there.
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import os
 import sys
@@ -143,20 +142,13 @@ class _Sampler:
 
 
 def available_engines() -> tuple[list[str], str]:
-    """(the inference engines the estimator offers, why onnx is not among them or ""). The one place that knows how
-    an engine is chosen: ``Estimator.from_checkpoint(..., engine=NAME)`` where the estimator has that argument."""
-    from seeme_ros.model.estimator import Estimator
+    """(the inference engines this machine can run, why onnx is not among them or "")."""
+    from seeme_ros.model.engine import ENGINES
 
-    if "engine" not in inspect.signature(Estimator.from_checkpoint).parameters:
-        return ["torch"], "onnx engine not available (this Estimator has no 'engine' argument)"
-    try:
-        from seeme_ros.model.engine import ENGINES
-    except ImportError:
-        ENGINES = ("torch", "onnx")  # noqa: N806
     try:
         import onnxruntime  # noqa: F401
-    except ImportError:
-        return [e for e in ENGINES if e != "onnx"], "onnx engine not available (onnxruntime is not installed)"
+    except ImportError as exc:
+        return [e for e in ENGINES if e != "onnx"], f"onnx engine not available ({exc})"
     return list(ENGINES), ""
 
 
@@ -165,13 +157,7 @@ def load_estimator(checkpoint: str | None, engine: str = "torch"):
     engine it really runs (an onnx export that fails falls back to torch)."""
     from seeme_ros.model.estimator import Estimator
 
-    if "engine" in inspect.signature(Estimator.from_checkpoint).parameters:
-        return Estimator.from_checkpoint(checkpoint or None, engine=engine)
-    if engine != "torch":
-        raise ValueError(f"engine {engine!r}: this Estimator has no engine argument")
-    est = Estimator.from_checkpoint(checkpoint or None)
-    est.engine = "torch"
-    return est
+    return Estimator.from_checkpoint(checkpoint or None, engine=engine)
 
 
 def sample_window(est, seed: int = 0, scene_points: int | None = None):

@@ -71,6 +71,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--mean-pose-episodes", type=int, default=MEAN_POSE_EPISODES,
                    help=f"synthetic train episodes the mean_pose baseline is fit on (default {MEAN_POSE_EPISODES})")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
+    p.add_argument("--engine", default=settings.default("engine"), choices=settings.ENGINES,
+                   help=f"{settings.spec('engine')['description']} (default {settings.default('engine')})")
+    p.add_argument("--engine-threads", type=int, default=settings.default("engine_threads"),
+                   help="onnx engine intra-op threads (default: the node's)")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1: per-window tensors are small, extra threads only contend)")
     p.add_argument("--clock", default="auto", choices=("auto", "image", "pose"),
@@ -154,13 +158,15 @@ def load_estimators(args):
         device = "cuda" if torch.cuda.is_available() else "cpu"
     if device == "cuda" and not torch.cuda.is_available():
         raise RuntimeError("--device cuda: torch sees no CUDA device")
-    est = Estimator.from_checkpoint(args.checkpoint, device=device)
+    est = Estimator.from_checkpoint(args.checkpoint, device=device, engine=args.engine,
+                                    engine_threads=args.engine_threads)  # fmt: skip
     if args.stride and args.stride > est.window_cfg.frames:
         raise ValueError(f"--stride {args.stride} exceeds the checkpoint's {est.window_cfg.frames}-frame window")
     fut, reason = None, ""
     if "future" in args.settings:
         if args.future_checkpoint:
-            fut = Estimator.from_checkpoint(args.future_checkpoint, device=device)
+            fut = Estimator.from_checkpoint(args.future_checkpoint, device=device, engine=args.engine,
+                                            engine_threads=args.engine_threads)  # fmt: skip
             if fut.window_cfg.interactee_offset <= 0:
                 reason = (f"--future-checkpoint {fut.checkpoint_id} has window.interactee_offset = 0 (it conditions on "
                           "the concurrent interactee frames)")  # fmt: skip

@@ -29,6 +29,7 @@ SETTINGS_FILE = "seeme_node"  # config/seeme_node.yaml
 SECTION = "/**"
 BETWEEN_FRAMES = ("latest", "window")
 DEVICES = ("cpu", "cuda", "auto")
+ENGINES = ("onnx", "torch")
 POSE_SOURCES = ("topic", "tf", "odometry")
 
 
@@ -84,6 +85,22 @@ class LiveSettings:
     )
     device: str = _spec(
         "device", "Torch device: cpu, cuda or auto (cuda when available).", False, choices=DEVICES, scope="node"
+    )
+    engine: str = _spec(
+        "engine",
+        "Inference engine: onnx (onnxruntime, graphs exported from the checkpoint once and cached in the user cache "
+        "folder; releases the GIL for each network call) or torch (eager PyTorch). onnx falls back to torch with a "
+        "warning when the export fails.",
+        False,
+        choices=ENGINES,
+        scope="node",
+    )
+    engine_threads: int = _spec(
+        "engine_threads",
+        "Intra-op threads of the onnx engine (1 leaves the other core to the executor on 2 cores).",
+        False,
+        int_range=(1, 64),
+        scope="node",
     )
     window_frames: int = _spec(
         "window_frames",

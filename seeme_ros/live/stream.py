@@ -465,11 +465,21 @@ class WindowStream:
                                     stale=True)  # fmt: skip
             todo, ref_idx, published_ref = self._ledger.plan(job.indices)
         first = job.indices[0]
-        if published_ref is not None and self.cfg.blend_frames > 0:
-            world = blend(world, ref_idx - first, published_ref, self.cfg.blend_frames)
-        # FK from the first new frame to the window's end (the last frame also feeds between_frames="latest")
+        # joints from the frame the window first publishes to its end (the last frame also feeds "latest"): the
+        # estimator's FK of the mean, moved rigidly into the world (FK once per window) ...
         k0 = todo[0] if todo else F - 1
-        joints, rots = fk.sequence_joints(world[k0:], self.body_model)
+        if est.mean_rotations is not None:
+            joints = (np.asarray(est.mean_joints[k0:], np.float64) @ win.R.T + win.origin).astype(np.float32)
+            rots = (win.R[None, None] @ np.asarray(est.mean_rotations[k0:], np.float64)).astype(np.float32)
+        else:  # an estimator without FK of its mean (e.g. the mean-pose baseline)
+            joints, rots = fk.sequence_joints(world[k0:], self.body_model)
+        if published_ref is not None and self.cfg.blend_frames > 0:
+            start = ref_idx - first
+            world = blend(world, start, published_ref, self.cfg.blend_frames)
+            # ... except the blended frames, whose parameters changed: FK again for those few only
+            lo, hi = max(start + 1, k0), min(F, start + 1 + self.cfg.blend_frames)
+            if lo < hi:
+                joints[lo - k0 : hi - k0], rots[lo - k0 : hi - k0] = fk.sequence_joints(world[lo:hi], self.body_model)
         std = est.joint_std if np.size(est.joint_std) else None
         samples_world = None
         if self.cfg.publish_samples and est.joints.shape[0] > 1:

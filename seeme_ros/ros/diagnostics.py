@@ -132,6 +132,9 @@ def node_report(core) -> DiagnosticArray:
         rep.add("latest-window publish p95 (ms)", f"{percentile(core.latest_publish_ms, 95):.2f}")
     if core.estimator is not None:
         rep.add("device", str(core.estimator.device))
+        rep.add("engine", core.estimator.engine)
+        if core.estimator.engine_error:
+            rep.warn(f"engine fell back to {core.estimator.engine}: {core.estimator.engine_error}")
         rep.add("checkpoint", core.estimator.checkpoint_id)
     clock = core.clock_source if core.rates["image"].last is not None or core.clock_source != "image" else "none"
     rep.add("clock", clock)

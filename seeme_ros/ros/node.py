@@ -166,7 +166,11 @@ class SeemeCore:
             raise RuntimeError("device 'cuda' requested but torch sees no CUDA device")
         if settings.torch_threads:
             torch.set_num_threads(settings.torch_threads)
-        self.estimator = Estimator.from_checkpoint(settings.checkpoint or None, device=device)
+        self.estimator = Estimator.from_checkpoint(settings.checkpoint or None, device=device, engine=settings.engine,
+                                                   engine_threads=settings.engine_threads)  # fmt: skip
+        if self.estimator.engine_error:
+            self.log.warning(f"engine {settings.engine!r} unavailable, using {self.estimator.engine}: "
+                             f"{self.estimator.engine_error}")
 
     def _create_interfaces(self, settings) -> None:
         n = self.node
