@@ -15,7 +15,8 @@ never inside the repository):
                                     betas (10,), fps (), meta () = the entry as JSON text; read with allow_pickle=False
 
 The conversion is resumable: a clip whose source hash and settings match its index entry is not converted again
-(also when it was rejected or failed), and the index is rewritten (atomically) after every clip.
+(also when it was rejected or failed); the index is rewritten (atomically) every few seconds and when the run ends
+or is interrupted.
 
 The held-out slice is configured in ``config/data/real_motion.yaml`` (``held_out``: per dataset, a label field and
 its values); ``split_clips`` returns the train and held-out clip ids of a cache.
@@ -28,6 +29,7 @@ import json
 import os
 import re
 import sys
+import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -247,7 +249,7 @@ def _job(args):
 
 def convert_dir(src, out=None, cfg: RealMotionConfig | None = None, dataset: str | None = None,
                 workers: int | None = None, units: str | float | None = None, progress: bool = True,
-                limit: int | None = None) -> dict:  # fmt: skip
+                limit: int | None = None, save_every_s: float = 5.0) -> dict:  # fmt: skip
     """Convert every ``*.bvh`` under ``src`` into the cache at ``out`` (see the module docstring).
 
     dataset: the dataset name of every clip (default: from the skeleton family, ``DATASET_OF_FAMILY``; it picks the
@@ -287,12 +289,16 @@ def convert_dir(src, out=None, cfg: RealMotionConfig | None = None, dataset: str
         else:
             pool = mp.get_context("spawn").Pool(n_workers)
             results = pool.imap_unordered(_job, jobs)
+        last_save = time.monotonic()
         for cid, entry in results:
             index["clips"][cid] = entry
-            save_index(out, index)
             done += 1
             bar.update(1)
+            if time.monotonic() - last_save > save_every_s:
+                save_index(out, index)
+                last_save = time.monotonic()
     finally:
+        save_index(out, index)  # also when interrupted: what was converted stays converted
         bar.close()
         if pool is not None:
             pool.terminate()
