@@ -3,17 +3,17 @@
 # `ros2 param describe /seeme_node <name>` prints it. Values of 0 / "" mean "take it from the checkpoint".
 /**:
   ros__parameters:
-    checkpoint: ""              # "" = the shipped checkpoint (seeme_ros/checkpoints/default)
+    checkpoint: default_lcm     # a directory, or a shipped checkpoint's name (seeme_ros/checkpoints/<name>)
     device: cpu                 # cpu | cuda | auto
     engine: onnx                # onnx | torch
     engine_threads: 1
     window_frames: 0            # 0 = the checkpoint's window (60 frames)
-    stride: 2                   # a new window every 2nd frame; a busy worker skips windows (newest wins)
+    stride: 1                   # a window every frame; a busy worker skips windows (newest wins)
     between_frames: window      # window = frames between windows wait for the next window that covers them (in
                                 # stamp order); latest = published at arrival from the latest window
-    num_samples: 1
-    num_inference_steps: 20     # 0 = the checkpoint's own sample_steps
-    guidance_scale: 1.0
+    num_samples: 4              # the estimate is the mean of K samples drawn in one batch
+    num_inference_steps: 0      # 0 = the checkpoint's own sample_steps (2 for default_lcm)
+    guidance_scale: 3.0         # an input of the distilled model: no second batch
     seed: 0
     use_scene: true
     use_interactee: true

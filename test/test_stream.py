@@ -368,7 +368,8 @@ def test_worker_newest_wins_and_still_covers_every_frame(estimator):
 
 
 def published_accel(estimator, warm_strength, blend_frames, n=76, stride=4):
-    s = WindowStream(StreamConfig(stride=stride, num_inference_steps=4, warm_strength=warm_strength,
+    s = WindowStream(StreamConfig(stride=stride, num_samples=1, guidance_scale=1.0, num_inference_steps=4,
+                                  warm_strength=warm_strength,
                                   blend_frames=blend_frames, seed=0), estimator.window_cfg)  # fmt: skip
     frames = []
     gt = []

@@ -293,7 +293,7 @@ def run_config(spec: dict) -> dict:
                and lat["p99"] <= TARGET_P99_MS)  # fmt: skip
         row["target_met"] = "yes" if met else "no"
         if spec.get("engine_repeats", 0) > 0:
-            eng = engine_comparison(checkpoint, params["num_samples"], steps, params["guidance_scale"],
+            eng = engine_comparison(params["checkpoint"], params["num_samples"], steps, params["guidance_scale"],
                                     spec["engine_repeats"], params.get("torch_threads") or 1)  # fmt: skip
             row["engine_comparison"] = eng
             row["engine_torch_ms"] = eng["engines"].get("torch", {}).get("median")

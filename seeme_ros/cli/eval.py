@@ -56,7 +56,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--wearer", default="B", choices=("A", "B"), help="BVH: which file wears the headset")
     p.add_argument("--interactee", default="noisy", choices=("noisy", "clean"),
                    help="synthetic / BVH: feed an EgoHMR-style noisy interactee estimate (default) or the true one")
-    p.add_argument("--checkpoint", help="checkpoint directory (default: the shipped one)")
+    p.add_argument("--checkpoint", default=settings.default("checkpoint"),
+                   help=f"checkpoint directory or shipped name (default: the node's, {settings.default('checkpoint')})")
     p.add_argument("--future-checkpoint", help="checkpoint trained with window.interactee_offset > 0 ('future')")
     p.add_argument("--settings", default=",".join(SETTINGS),
                    help=f"comma-separated subset of {','.join(SETTINGS)} (default: all)")

@@ -98,6 +98,8 @@ class MeanPoseEstimator:
         self.checkpoint_id = name
         self.wearer_betas = np.zeros(10, np.float32)
 
+    sample_steps = 0  # the baseline samples nothing
+
     def estimate(self, win, num_samples: int = 1, *, warm_start=None, use_interactee: bool = True, betas=None,
                  **ignored) -> Estimate:
         """``Estimator.estimate``'s interface; the sampling settings (steps, guidance, seed, warm_strength) and the

@@ -35,6 +35,7 @@ from seeme_ros.conditions import CONDITIONS, MODEL_SETTINGS, SETTINGS
 from seeme_ros.eval.baselines import MEAN_POSE_EPISODES, MeanPoseEstimator, fit_mean_pose
 from seeme_ros.eval.inputs import BODY_ID, EvalInputs, match_stamps
 from seeme_ros.eval.scoring import score_window
+from seeme_ros.live import settings
 from seeme_ros.live.settings import LiveSettings as StreamConfig
 from seeme_ros.live.stream import WindowStream
 from seeme_ros.metrics import DISTANCE_BINS, METRIC_KEYS, MetricAccumulator
@@ -53,13 +54,16 @@ SCHEMA_VERSION = 1
 
 @dataclass
 class EvalOptions:
-    num_samples: int = 1
-    steps: int = 20
-    guidance: float = 1.0
-    seed: int = 0
-    stride: int = 0  # 0: the window length F (non-overlapping windows)
-    warm_strength: float = 0.0  # the stream's warm start between overlapping windows (0: independent windows)
-    blend_frames: int = 4  # the stream's boundary blending (0: off); both only act when stride < F
+    """Sampling of an evaluation; the defaults are the node's (``live.settings``), so a bare evaluation scores what
+    the node publishes."""
+
+    num_samples: int = settings.default("num_samples")
+    steps: int = settings.default("num_inference_steps")  # 0: the checkpoint's own sample_steps
+    guidance: float = settings.default("guidance_scale")
+    seed: int = settings.default("seed")
+    stride: int = 0  # 0: the window length F (non-overlapping windows, as the paper scores)
+    warm_strength: float = settings.default("warm_strength")  # acts only when stride < F
+    blend_frames: int = settings.default("blend_frames")  # acts only when stride < F
 
 
 @dataclass
@@ -252,7 +256,7 @@ def evaluate(estimator, sequences: list[EvalInputs], settings=MODEL_SETTINGS, op
         "source": source,
         "sequences": len(sequences),
         "num_samples": int(opts.num_samples),
-        "steps": int(opts.steps),
+        "steps": int(opts.steps or estimator.sample_steps),
         "guidance": float(opts.guidance),
         "window_frames": int(estimator.window_cfg.frames),
         "stride": int(opts.stride or estimator.window_cfg.frames),

@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import yaml
 
@@ -69,7 +68,11 @@ def _world_frame(v: str) -> str | None:
 
 
 def _checkpoint_dir(v: str) -> str | None:
-    return None if v == "" or Path(v).is_dir() else f"checkpoint directory {v!r} does not exist"
+    from seeme_ros.model.checkpoint import resolve, shipped
+
+    if resolve(v).is_dir():
+        return None
+    return f"checkpoint {v!r} is neither a directory nor a shipped checkpoint ({', '.join(shipped())})"
 
 
 @dataclass
@@ -78,7 +81,8 @@ class LiveSettings:
 
     checkpoint: str = _spec(
         "checkpoint",
-        "Checkpoint directory; empty = the shipped checkpoint (seeme_ros/checkpoints/default).",
+        "Checkpoint: a directory, or the name of a shipped one (seeme_ros/checkpoints/<name>: default_lcm, default, "
+        "camera, ...); empty = checkpoints/default.",
         False,
         check=_checkpoint_dir,
         scope="node",
@@ -119,8 +123,8 @@ class LiveSettings:
         "Frames that start no window (between strides, or whose window was superseded): 'latest' = published at "
         "arrival from the latest completed window (its last pose held, translation extrapolated at its last velocity "
         "for at most stride + 2 frames, no FK); 'window' = published by the next window that covers them (later, "
-        "from a window that saw them). 'latest' lowers latency but can publish estimates out of stamp order (each "
-        "stamp still exactly once): a known limitation.",
+        "from a window that saw them). Both publish every stamp exactly once and in stamp order ('latest' also "
+        "publishes a frame whose window still runs when a later frame arrives).",
         True,
         choices=BETWEEN_FRAMES,
     )
@@ -371,3 +375,21 @@ def from_mapping(mapping: dict, where: str = "settings") -> LiveSettings:
             raise ConfigError(f"{where}: {reason}")
         full[name] = value
     return load_dataclass(LiveSettings, full, where)
+
+
+def markdown_table() -> str:
+    """The settings as a Markdown table (name, default, changeable while running, range or choices, meaning): the
+    README's parameter table is this output (``python -m seeme_ros.live.settings``)."""
+    rows = ["| parameter | default | changeable while running | range | meaning |", "|---|---|---|---|---|"]
+    for name in names():
+        meta = spec(name)
+        lo_hi = meta["int_range"] or meta["float_range"]
+        rng = f"{lo_hi[0]} .. {lo_hi[1]}" if lo_hi else (" \\| ".join(meta["choices"]) if meta["choices"] else "")
+        value = default(name)
+        shown = "''" if value == "" else str(value)
+        rows.append(f"| `{name}` | {shown} | {'yes' if meta['runtime'] else 'no'} | {rng} | {meta['description']} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table())

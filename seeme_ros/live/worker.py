@@ -21,7 +21,7 @@ from seeme_ros.live.settings import LiveSettings
 
 def sample_steps(estimator, settings: LiveSettings) -> int:
     """Sampler steps of a window: the setting, or the checkpoint's own when it is 0."""
-    return settings.num_inference_steps or int(estimator.cfg.diffusion.sample_steps)
+    return settings.num_inference_steps or estimator.sample_steps
 
 
 def estimate(estimator, win, settings: LiveSettings, warm_start=None, level=None):

@@ -30,7 +30,24 @@ TRAIN_STATE = "train_state.safetensors"
 TRAIN_STATE_JSON = "train_state.json"
 FORMAT_VERSION = 1
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "default"
+SHIPPED = Path(__file__).resolve().parent.parent / "checkpoints"  # the checkpoints shipped in the package
+DEFAULT_CHECKPOINT = SHIPPED / "default"  # the library's default (the DDIM model of the model card)
+
+
+def resolve(name_or_path) -> Path:
+    """A checkpoint directory from a path, or from the name of a shipped checkpoint ("default_lcm", "camera", ...);
+    None or "" is ``DEFAULT_CHECKPOINT``."""
+    if name_or_path is None or str(name_or_path) == "":
+        return DEFAULT_CHECKPOINT
+    text = str(name_or_path)
+    if "/" not in text and (SHIPPED / text).is_dir():
+        return SHIPPED / text
+    return Path(text)
+
+
+def shipped() -> list[str]:
+    """Names of the checkpoints shipped in the package."""
+    return sorted(p.name for p in SHIPPED.iterdir() if (p / CONFIG).is_file())
 
 
 class CheckpointError(RuntimeError):

@@ -10,7 +10,6 @@ import hashlib
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -19,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from seeme_ros.body.fk import BuiltinSkeleton
 from seeme_ros.body.params import NUM_BETAS, SmplSequence
 from seeme_ros.model import SeeMe
-from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT, checkpoint_id, load_checkpoint
+from seeme_ros.model.checkpoint import checkpoint_id, load_checkpoint, resolve
 from seeme_ros.model.diffusion import LatentDiffusion
 from seeme_ros.model.engine import ENGINES, TorchNets, fk_numpy, polar_rotation
 from seeme_ros.model.sampling import NumpySampler
@@ -127,11 +126,16 @@ class Estimator:
                 warnings.warn(f"onnx engine unavailable, using the torch engine: {e}", stacklevel=2)
         self.engine = self.nets.name
 
+    @property
+    def sample_steps(self) -> int:
+        """The checkpoint's own sampler steps (``diffusion.sample_steps``): what ``steps=None`` or 0 means."""
+        return int(self.cfg.diffusion.sample_steps)
+
     @classmethod
     def from_checkpoint(cls, path=None, device="cpu", body_model=None, engine: str = "torch", engine_threads: int = 1,
                         onnx_cache=None) -> Estimator:  # fmt: skip
         """Load a 'full' checkpoint directory; path=None loads the shipped default checkpoint."""
-        d = Path(DEFAULT_CHECKPOINT if path is None else path)
+        d = resolve(path)
         model, meta = load_checkpoint(d, require_denoiser=True, device=device)
         return cls(model, meta, device=device, body_model=body_model, ckpt_id=checkpoint_id(d), engine=engine,
                    engine_threads=engine_threads, onnx_cache=onnx_cache)  # fmt: skip

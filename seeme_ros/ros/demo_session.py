@@ -581,10 +581,10 @@ class NodeProcess:
 
     def model_parameters(self) -> int:
         """Parameter count of the checkpoint the node loads (read here from its safetensors file)."""
-        from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+        from seeme_ros.model.checkpoint import load_checkpoint, resolve
 
         try:
-            model, _ = load_checkpoint(Path(self.params.get("checkpoint") or DEFAULT_CHECKPOINT),
+            model, _ = load_checkpoint(resolve(self.params.get("checkpoint")),
                                        require_denoiser=True)  # fmt: skip
         except Exception:  # noqa: BLE001 - only a number for the table; the node said whether it loads
             return 0
