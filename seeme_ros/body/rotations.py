@@ -1,4 +1,4 @@
-"""Rotation conversions: thin wrappers over roma (torch, any batch shape) plus the few numpy helpers callers need.
+"""Rotation conversions: thin wrappers over roma (torch, any batch shape) and numpy ones over scipy's Rotation.
 
 Conventions: axis-angle vectors in radians; quaternions (x, y, z, w) as in ROS and roma; the 6D representation is the
 first two *columns* of the rotation matrix, concatenated: ``[R[:, 0], R[:, 1]]`` (Zhou et al. 2019), decoded by
@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import roma
 import torch
+from scipy.spatial.transform import Rotation
 
 
 def aa_to_mat(aa: torch.Tensor) -> torch.Tensor:
@@ -45,39 +46,56 @@ def mat_to_quat_xyzw(mat: torch.Tensor) -> torch.Tensor:
 
 
 # ---- numpy helpers (float64 inside; float32 inputs give float32 outputs, everything else float64) ----------------
+# scipy's Rotation (compiled, numpy in and out) rather than a torch round trip per call: these run per window on the
+# live path, where a torch call costs more in Python overhead than the math itself.
 
 
 def _out_dtype(x: np.ndarray):
     return np.float32 if x.dtype == np.float32 else np.float64
 
 
-def _np(fn, x) -> np.ndarray:
-    x = np.asarray(x)
-    return fn(torch.from_numpy(x.astype(np.float64))).numpy().astype(_out_dtype(x))
+def _rot(x: np.ndarray, tail: int, make) -> tuple[Rotation, tuple]:
+    """A flat scipy Rotation of ``x`` (..., *tail shape) and the batch shape to restore."""
+    batch = x.shape[: x.ndim - tail]
+    flat = x.reshape((-1,) + x.shape[x.ndim - tail :]).astype(np.float64)
+    return make(flat), batch
 
 
 def np_aa_to_mat(aa) -> np.ndarray:
-    return _np(aa_to_mat, aa)
+    aa = np.asarray(aa)
+    r, batch = _rot(aa, 1, Rotation.from_rotvec)
+    return r.as_matrix().reshape(batch + (3, 3)).astype(_out_dtype(aa))
 
 
 def np_mat_to_aa(mat) -> np.ndarray:
-    return _np(mat_to_aa, mat)
+    """Rotation matrices (..., 3, 3) -> axis-angle (..., 3), angle in [0, pi]."""
+    mat = np.asarray(mat)
+    r, batch = _rot(mat, 2, Rotation.from_matrix)
+    return r.as_rotvec().reshape(batch + (3,)).astype(_out_dtype(mat))
 
 
 def np_quat_xyzw_to_mat(q) -> np.ndarray:
-    return _np(quat_xyzw_to_mat, q)
+    """Quaternions (..., 4) xyzw (normalised here) -> rotation matrices (..., 3, 3)."""
+    q = np.asarray(q)
+    r, batch = _rot(q, 1, Rotation.from_quat)
+    return r.as_matrix().reshape(batch + (3, 3)).astype(_out_dtype(q))
 
 
 def np_mat_to_quat_xyzw(mat) -> np.ndarray:
-    return _np(mat_to_quat_xyzw, mat)
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) xyzw with w >= 0."""
+    mat = np.asarray(mat)
+    r, batch = _rot(mat, 2, Rotation.from_matrix)
+    return r.as_quat(canonical=True).reshape(batch + (4,)).astype(_out_dtype(mat))
 
 
 def np_mat_to_6d(mat) -> np.ndarray:
-    return _np(mat_to_6d, mat)
+    mat = np.asarray(mat)
+    return np.swapaxes(mat[..., :, :2], -1, -2).reshape(mat.shape[:-2] + (6,)).astype(_out_dtype(mat))
 
 
 def np_sixd_to_mat(x) -> np.ndarray:
-    return _np(sixd_to_mat, x)
+    x = np.asarray(x)
+    return sixd_to_mat(torch.from_numpy(x.astype(np.float64))).numpy().astype(_out_dtype(x))
 
 
 def slerp_resample(times, rotvecs, new_times) -> np.ndarray:
@@ -100,12 +118,22 @@ def slerp_resample(times, rotvecs, new_times) -> np.ndarray:
     t = np.clip(new_times, times[0], times[-1])
     i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
     w = (t - times[i]) / (times[i + 1] - times[i])
-    mats = aa_to_mat(torch.from_numpy(rv.astype(np.float64)))
-    r0, r1 = mats[i], mats[i + 1]
-    rel = mat_to_aa(r0.transpose(-1, -2) @ r1)  # (S, ..., 3), angle <= pi: the shortest arc
-    wt = torch.from_numpy(w).reshape((-1,) + (1,) * (rel.dim() - 1))
-    out = mat_to_aa(r0 @ aa_to_mat(rel * wt))
-    return out.numpy().astype(_out_dtype(rv))
+    inner = rv.shape[1:-1]
+    q = Rotation.from_rotvec(rv.reshape(-1, 3).astype(np.float64)).as_quat().reshape(rv.shape[:-1] + (4,))
+    q0, q1 = q[i], q[i + 1]  # (S, ..., 4)
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)  # the shortest arc
+    dot = np.clip(np.abs(dot), 0.0, 1.0)
+    theta = np.arccos(dot)
+    wt = w.reshape((-1,) + (1,) * (q0.ndim - 1))
+    sin = np.sin(theta)
+    small = sin < 1e-9  # (nearly) equal rotations: linear blend, renormalised below
+    a = np.where(small, 1.0 - wt, np.sin((1.0 - wt) * theta) / np.where(small, 1.0, sin))
+    b = np.where(small, wt, np.sin(wt * theta) / np.where(small, 1.0, sin))
+    qt = a * q0 + b * q1
+    qt /= np.linalg.norm(qt, axis=-1, keepdims=True)
+    out = Rotation.from_quat(qt.reshape(-1, 4)).as_rotvec()
+    return out.reshape((new_times.shape[0],) + inner + (3,)).astype(_out_dtype(rv))
 
 
 def yaw_matrix(yaw):
