@@ -8,9 +8,9 @@
     engine: onnx                # onnx | torch
     engine_threads: 1
     window_frames: 0            # 0 = the checkpoint's window (60 frames)
-    stride: 1                   # a window every frame; a busy worker skips windows (newest wins)
-    between_frames: window      # window = frames between windows wait for the next window that covers them (in
-                                # stamp order); latest = published at arrival from the latest window
+    stride: 2                   # a window every 2nd frame; a busy worker skips windows (newest wins)
+    between_frames: latest      # latest = frames between windows leave at arrival from the latest window (in stamp
+                                # order); window = they wait for the next window that covers them (README: measured)
     num_samples: 4              # the estimate is the mean of K samples drawn in one batch
     num_inference_steps: 0      # 0 = the checkpoint's own sample_steps (2 for default_lcm)
     guidance_scale: 3.0         # an input of the distilled model: no second batch

@@ -15,12 +15,18 @@ from seeme_ros.data import bvh, synthetic
 from seeme_ros.data.windows import EpisodeArrays
 from seeme_ros.eval import bagio, runner
 from seeme_ros.eval import inputs as ei
-from seeme_ros.live.settings import LiveSettings as StreamConfig
+from seeme_ros.live.settings import LiveSettings
 from seeme_ros.metrics import window_metrics
 
 F = 16
 CMU = Path("/work/shared/data/cmu-interaction")
 
+
+
+def StreamConfig(**kw) -> LiveSettings:  # noqa: N802 - reads like the settings class it builds
+    """Stream settings as the offline evaluation uses them: every frame published by a window that saw it."""
+    kw.setdefault("between_frames", "window")
+    return LiveSettings(**kw)
 
 def tiny_checkpoint(directory: Path, frames: int = F, interactee_offset: int = 0, seed: int = 0,
                     camera: bool = False) -> Path:

@@ -144,7 +144,6 @@ class Harness:
 
 @pytest.fixture()
 def harness(ros, ckpt):
-    assert settings.default("between_frames") == "window"
     h = Harness(SeemeNode(parameter_overrides=node_params(ckpt, stride=2, between_frames="latest")))
     yield h
     h.close()

@@ -31,8 +31,9 @@ FPS = 30.0
 
 def StreamConfig(**kw) -> LiveSettings:  # noqa: N802 - reads like the settings class it builds
     """Stream settings for these tests: no graceful degradation unless asked (results must not depend on the
-    machine's load)."""
+    machine's load), frames published by their windows unless a test asks for 'latest'."""
     kw.setdefault("latency_budget", 0.0)
+    kw.setdefault("between_frames", "window")  # the tests of "latest" say so
     return LiveSettings(**kw)
 DT_NS = int(1e9 / FPS)
 T0 = 1_700_000_000 * 1_000_000_000
@@ -448,8 +449,12 @@ def test_stream_uses_the_governors_level(estimator):
     s = WindowStream(StreamConfig(stride=1, num_samples=2, num_inference_steps=2, latency_budget=1e-6,
                                   between_frames="latest"), estimator.window_cfg)  # fmt: skip
     triggers = []
-    for i in range(16 + 150):  # every window is over the (tiny) budget: the governor walks down the whole ladder
-        for job in filter(None, [moving_feed(s, i).job]):
+    # with "latest" the budget is the time between windows: frames 10 us apart make every window too slow, and the
+    # governor walks down the whole ladder
+    for i in range(16 + 150):
+        t = T0 + i * 10_000
+        s.push_pose(t, [0.001 * i, 0.0, 1.6], [0, 0, 0, 1])
+        for job in filter(None, [s.step(t, arrival=time.monotonic()).job]):
             triggers.append(job.indices[-1])
             s.observe(job, s.run(job, estimator))  # as StreamWorker does (offline runs never degrade)
     g = s.governor

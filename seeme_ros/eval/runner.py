@@ -147,6 +147,7 @@ def score_sequence(estimator, inputs: EvalInputs, setting: str, opts: EvalOption
     K = opts.num_samples
     cfg = StreamConfig(
         stride=opts.stride or F, num_samples=K, num_inference_steps=opts.steps, guidance_scale=opts.guidance,
+        between_frames="window",  # offline: every frame is scored from a window that saw it
         seed=opts.seed, use_scene=cond.scene, use_interactee=cond.interactee, use_camera=cond.camera,
         publish_samples=K > 1,
         warm_strength=0.0 if setting == "mean_pose" else opts.warm_strength, blend_frames=opts.blend_frames,

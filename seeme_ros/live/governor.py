@@ -5,9 +5,9 @@ S sampler steps, stride s); each lower level is cheaper: K halved down to 1, the
 ``between_frames: latest``, where frames between windows leave at once) the stride doubled, at most to 8 and the
 window length. After every window the governor looks at the recent window times:
 
-- step down one level when the 90th percentile of the last ``WINDOW`` windows exceeds ``DOWN`` x the budget, where
-  the budget is the smaller of ``latency_budget`` and the time between two windows (stride x frame period): a window
-  that takes longer than that makes the next one wait, and latency grows;
+- step down one level when the 90th percentile of the last ``WINDOW`` windows exceeds ``DOWN`` x the budget: the
+  time between two windows (stride x frame period; a window that takes longer makes the next one wait), and with
+  ``between_frames: window``, where every frame waits for its window, also ``latency_budget``;
 - step up one level when the 90th percentile of the last ``UP_WINDOWS`` windows is below ``UP`` x the budget of the
   level above (scaled by the cost ratio of the two levels, so it does not oscillate).
 
@@ -60,8 +60,9 @@ def ladder(num_samples: int, steps: int, stride: int, max_stride: int) -> list[L
 
 
 class Governor:
-    def __init__(self, base: Level, max_stride: int, budget_s: float):
+    def __init__(self, base: Level, max_stride: int, budget_s: float, latency_bound: bool = True):
         self.max_stride = max_stride
+        self.latency_bound = latency_bound
         self.levels = ladder(base.num_samples, base.steps, base.stride, max_stride)
         self.budget_s = budget_s
         self.index = 0
@@ -75,8 +76,12 @@ class Governor:
         return self.levels[self.index]
 
     def budget_of(self, level: Level, frame_period_s: float) -> float:
+        """The window time this level must stay under: the time between two windows, and with ``between_frames:
+        window`` (``latency_bound``) also ``latency_budget``, since every frame then waits for a window. With
+        "latest" a frame leaves at arrival or, a trigger frame, when the next one arrives: latency does not wait for
+        a window, which only has to be done before the next one is due."""
         between = level.stride * frame_period_s
-        return min(self.budget_s, between) if self.budget_s > 0 else between
+        return min(self.budget_s, between) if self.latency_bound else between
 
     def observe(self, window_s: float, frame_period_s: float) -> bool:
         """Record one window's time; True when the level changed (``level`` and ``reason`` say to what and why)."""

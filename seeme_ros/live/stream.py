@@ -207,8 +207,10 @@ class WindowStream:
         # would wait for the next window, so the ladder stops at the configured stride
         max_stride = self.F if self.cfg.between_frames == "latest" else self.cfg.stride
         g = self.governor
-        if g is None or g.levels[0] != base or g.budget_s != self.cfg.latency_budget or g.max_stride != max_stride:
-            self.governor = g = governor.Governor(base, max_stride, self.cfg.latency_budget)
+        bound = self.cfg.between_frames == "window"
+        if (g is None or g.levels[0] != base or g.budget_s != self.cfg.latency_budget or g.max_stride != max_stride
+                or g.latency_bound != bound):  # fmt: skip
+            self.governor = g = governor.Governor(base, max_stride, self.cfg.latency_budget, bound)
         return g.level
 
     # --- inputs ---------------------------------------------------------------------------------------------------
