@@ -35,19 +35,9 @@ def cpu_line() -> str:
 
 
 def window(est, seed=0):
-    from seeme_ros.body.params import SmplSequence
-    from seeme_ros.body.rotations import np_mat_to_quat_xyzw, yaw_matrix
-    from seeme_ros.window import make_window
+    from seeme_ros.sim.world import random_window
 
-    rng = np.random.default_rng(seed)
-    F = est.window_cfg.frames
-    cam_pos = np.array([1.0, 2.0, 1.6]) + np.cumsum(rng.normal(0, 0.02, (F, 3)), 0)
-    cam_quat = np_mat_to_quat_xyzw(yaw_matrix(0.7 + np.linspace(0, 0.2, F)))
-    f32 = np.float32
-    inter = SmplSequence(rng.normal(0, 0.3, (F, 3)).astype(f32), rng.normal(0, 0.2, (F, 23, 3)).astype(f32),
-                         (rng.normal(0, 0.05, (F, 3)) + [2.5, 2.0, 0.9]).astype(f32), np.zeros(10, f32))  # fmt: skip
-    scene = rng.uniform(-4, 4, (2000, 3)) + [1.0, 2.0, 0.0]
-    return make_window(cam_pos, cam_quat, inter, scene, est.window_cfg, rng)
+    return random_window(est.window_cfg, seed, scene_points=2000)
 
 
 def time_windows(ests, win, K, steps, guidance, repeats, fresh_scene):

@@ -72,3 +72,20 @@ class FrameClock:
 
     def index(self, stamp_ns: int) -> int:
         return int(round((stamp_ns - self.t0_ns) * self.fps / 1e9))
+
+
+def random_window(window_cfg, seed: int = 0, scene_points: int = 600):
+    """A canonical window of random but plausible inputs (a slowly turning headset, a jittering interactee 1.5 m in
+    front, a uniform scene): what engine timings and engine-equality tests feed the estimator."""
+    from seeme_ros.body.rotations import np_mat_to_quat_xyzw, yaw_matrix
+    from seeme_ros.window import make_window
+
+    rng = np.random.default_rng(seed)
+    F = window_cfg.frames
+    cam_pos = np.array([1.0, 2.0, 1.6]) + np.cumsum(rng.normal(0, 0.02, (F, 3)), 0)
+    cam_quat = np_mat_to_quat_xyzw(yaw_matrix(0.7 + np.linspace(0, 0.2, F)))
+    f32 = np.float32
+    inter = SmplSequence(rng.normal(0, 0.3, (F, 3)).astype(f32), rng.normal(0, 0.2, (F, 23, 3)).astype(f32),
+                         (rng.normal(0, 0.05, (F, 3)) + [2.5, 2.0, 0.9]).astype(f32), np.zeros(10, f32))  # fmt: skip
+    scene = rng.uniform(-4, 4, (scene_points, 3)) + [1.0, 2.0, 0.0]
+    return make_window(cam_pos, cam_quat, inter, scene, window_cfg, rng)
