@@ -94,3 +94,28 @@ def test_without_clips_the_episode_stays_procedural():
     assert not ep.frame_labels["real_motion"].any()
     np.testing.assert_array_equal(ep.wearer.body_pose, ep0.wearer.body_pose)
     np.testing.assert_allclose(ep.camera_pos, ep0.camera_pos, atol=1e-5)
+
+
+def test_training_mix_interleaves_real_episodes_and_never_uses_the_held_out_slice(cache, tmp_path):
+    from seeme_ros.data.windows import RealMotionMix, is_real_index, load_episodes, real_motion_library
+
+    root, _ = cache
+    assert [k for k in range(6) if is_real_index(k, 0.5)] == [0, 2, 4]
+    assert sum(is_real_index(k, 0.25) for k in range(400)) == 100 and not any(is_real_index(k, 0.0) for k in range(9))
+    # config/data/real_motion.yaml holds out ReActIdle 003: the train library has the two Bandai gestures only
+    mix = RealMotionMix(0.5, ("reactidle", "bandai"), str(root))
+    lib, ids = real_motion_library(mix)
+    assert sorted(ids) == ["bandai/dataset-1_call_normal_001", "bandai/dataset-1_respond_normal_001"]
+    assert lib.count("idle") == 0 and lib.count("gesture") == 2
+    held, held_ids = real_motion_library(mix, "held_out")
+    assert held_ids == ["reactidle/003_genuine"] and held.count("idle") == 1
+    with pytest.raises(ValueError, match="no usable train clip"):
+        real_motion_library(RealMotionMix(0.5, ("reactidle",), str(root)))
+    eps = load_episodes("train", 2, cache_dir=tmp_path, real=mix, library=lib)
+    assert eps[0].scenario.endswith("+real") and not eps[1].scenario.endswith("+real")
+    assert eps[0].frame_labels["real_motion"].any()  # real frames in the real episode
+    again = load_episodes("train", 2, cache_dir=tmp_path, real=mix, library=lib)  # from the cache
+    assert sorted(p.parent.name.split("-")[0] for p in tmp_path.rglob("*.npz")) == ["real", "synthetic"]
+    np.testing.assert_array_equal(again[0].wearer.body_pose, eps[0].wearer.body_pose)
+    np.testing.assert_array_equal(again[0].camera_pos, eps[0].camera_pos)
+    assert again[0].scenario == eps[0].scenario

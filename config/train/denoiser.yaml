@@ -11,6 +11,10 @@ data:
   noise_variants: 2       # EgoHMR-style noisy interactee realisations per window (data.synthetic.noisy_interactee)
   cache_dir: ""
   synthetic_config: ""
+  real_motion:            # share of real-motion-world episodes (data/real_world.py; train clips of the motion cache)
+    fraction: 0.0
+    datasets: [reactidle, bandai]
+    cache_root: ""        # "" = ~/.cache/seeme_ros/motion
 optim:
   lr: 3.0e-4
   weight_decay: 0.0

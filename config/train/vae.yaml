@@ -9,6 +9,10 @@ data:
   noise_variants: 0       # the VAE learns clean motion
   cache_dir: ""
   synthetic_config: ""    # "" = config/data/synthetic.yaml
+  real_motion:            # share of real-motion-world episodes (data/real_world.py; train clips of the motion cache)
+    fraction: 0.0
+    datasets: [reactidle, bandai]
+    cache_root: ""        # "" = ~/.cache/seeme_ros/motion
 optim:
   lr: 3.0e-4
   weight_decay: 0.0

@@ -10,6 +10,7 @@ deterministically for a given --seed and as fast as the machine allows. Inputs:
   seeme-eval --synthetic --split test --sequences 50 --seed 0
   seeme-eval --egobody ROOT --split test          EgoBody release folder (access is granted by its authors)
   seeme-eval --bvh A.bvh B.bvh --wearer B         a two-person BVH capture (e.g. CMU 18_01 / 19_01)
+  seeme-eval --real-motion --split test           synthetic episodes played by held-out real mocap clips
 
 Baselines: mean_pose = baseline (a), the training set's mean pose at the mean wearer-interactee offset facing the
 interactee (fit on the synthetic train split, --mean-pose-episodes); uncond = baseline (b), the unconditional model.
@@ -51,6 +52,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     src.add_argument("--synthetic", action="store_true", help="the synthetic social world (data.synthetic)")
     src.add_argument("--egobody", metavar="ROOT", help="EgoBody release folder")
     src.add_argument("--bvh", nargs=2, metavar=("A.bvh", "B.bvh"), help="two BVH files sharing one world frame")
+    src.add_argument("--real-motion", action="store_true",
+                     help="the real-motion world (data.real_world) played by the motion cache's held-out clips only; "
+                          "scored on the wearer's real frames")  # fmt: skip
+    p.add_argument("--real-datasets", default="reactidle,bandai",
+                   help="--real-motion: comma-separated motion-cache datasets (default reactidle,bandai)")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="synthetic / EgoBody split")
     p.add_argument("--sequences", type=int, help="synthetic: number of episodes (default 50); EgoBody: at most N")
     p.add_argument("--wearer", default="B", choices=("A", "B"), help="BVH: which file wears the headset")
@@ -125,6 +131,29 @@ def load_inputs(args, body_model=None) -> tuple[list, str, list[str]]:
         eps = load_episodes(args.split, n, cfg)
         seqs = [ei.from_episode(e, f"synthetic-{args.split}-{e.seed}", args.interactee, args.seed, cfg) for e in eps]
         return seqs, f"synthetic {args.split} ({n} episodes, interactee {args.interactee})", notes
+    if args.real_motion:
+        from seeme_ros.data import synthetic
+        from seeme_ros.data.real_world import real_motion_episode
+        from seeme_ros.data.windows import RealMotionMix, real_motion_library
+
+        n = args.sequences or 50
+        cfg = synthetic.default_config()
+        names = tuple(d for d in args.real_datasets.split(",") if d)
+        library, ids = real_motion_library(RealMotionMix(1.0, names), split="held_out")
+        seqs = []
+        for seed in synthetic.split_seeds(args.split, n, cfg):
+            ep = real_motion_episode(int(seed), library, cfg)
+            inp = ei.from_real_episode(ep, f"real-motion-{args.split}-{int(seed)}", args.interactee, args.seed, cfg)
+            if inp is not None:
+                seqs.append(inp)
+        if not seqs:
+            raise ValueError(f"no {args.split} episode has a wearer frame played by a held-out clip")
+        frames = sum(len(s.gt_stamps_ns) for s in seqs)
+        notes.append(f"real motion: {len(ids)} held-out clips of {list(names)} ({library.count('idle')} idle, "
+                     f"{library.count('gesture')} gesture); {len(seqs)} of {n} episodes have real wearer frames, "
+                     f"{frames} scored frames")  # fmt: skip
+        src = f"real-motion {args.split} (held-out clips, {len(seqs)} episodes, interactee {args.interactee})"
+        return seqs, src, notes
     if args.egobody:
         from seeme_ros.data import egobody
 

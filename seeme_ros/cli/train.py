@@ -37,6 +37,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, help="number of training episodes")
     p.add_argument("--val-episodes", type=int, help="number of validation episodes")
     p.add_argument("--cache-dir", help="episode cache directory ('' = none)")
+    p.add_argument("--real-fraction", type=float, help="share of real-motion episodes (data.real_motion.fraction)")
+    p.add_argument("--real-datasets", help="comma-separated motion-cache datasets (data.real_motion.datasets)")
+    p.add_argument("--init", help="fine-tune: start the trained part from this checkpoint directory (init_dir)")
     p.add_argument("--out", required=True, help="output directory (checkpoint, log.csv, TensorBoard events)")
     p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     p.add_argument("--seed", type=int, default=0)
@@ -75,7 +78,20 @@ def build_config(args) -> tuple[TrainConfig, dict]:
                 data = replace(data, **{key: v})
             else:
                 optim = replace(optim, **{key: v})
-    cfg = replace(cfg, data=data, optim=optim)
+    real = data.real_motion
+    if args.real_fraction is not None:
+        if not 0.0 <= args.real_fraction <= 1.0:
+            raise ConfigError(f"--real-fraction must be in [0, 1], got {args.real_fraction}")
+        overrides["data.real_motion.fraction"] = args.real_fraction
+        real = replace(real, fraction=args.real_fraction)
+    if args.real_datasets is not None:
+        names = tuple(n for n in args.real_datasets.split(",") if n)
+        overrides["data.real_motion.datasets"] = list(names)
+        real = replace(real, datasets=names)
+    cfg = replace(cfg, data=replace(data, real_motion=real), optim=optim)
+    if args.init:
+        overrides["init_dir"] = args.init
+        cfg = replace(cfg, init_dir=args.init)
     if args.model:
         overrides["model"] = args.model
         cfg = replace(cfg, model=args.model)

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, fields
+import math
+import os
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
@@ -21,6 +23,17 @@ from torch.utils.data import Dataset
 
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.window import WindowConfig, interactee_slice, make_window, sequence_to_canonical
+
+
+@dataclass(frozen=True)
+class RealMotionMix:
+    """`data.real_motion`: the share of episodes taken from the real-motion social world (`data.real_world`), whose
+    standing stretches are played by real clips of `datasets` (the train split of the motion cache,
+    config/data/real_motion.yaml; the held-out slice is never used). fraction 0 = synthetic episodes only."""
+
+    fraction: float = 0.0
+    datasets: tuple[str, ...] = ("reactidle", "bandai")
+    cache_root: str = ""  # "" = the default motion cache (data.motion_cache.default_cache_root)
 
 
 @dataclass(frozen=True)
@@ -34,6 +47,7 @@ class DataConfig:
     noise_variants: int = 2  # noisy interactee realisations per window (0 = train on the clean interactee)
     cache_dir: str = ""  # "" = no cache; else generated episodes are kept there as .npz
     synthetic_config: str = ""  # "" = the generator's defaults; else a config name/path for data.synthetic
+    real_motion: RealMotionMix = field(default_factory=RealMotionMix)
 
 
 # ---- episodes ----------------------------------------------------------------------------------------------------
@@ -87,7 +101,7 @@ def save_episode(path: Path, ep) -> None:
         **_seq_arrays("wearer", ep.wearer),
         **_seq_arrays("interactee", ep.interactee),
     }
-    tmp = path.with_name(path.name + ".tmp.npz")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")  # per process: runs may share a cache
     np.savez(tmp, **arrays)
     tmp.replace(path)
 
@@ -121,31 +135,73 @@ def load_episode(path: Path) -> EpisodeArrays:
         )
 
 
-def load_episodes(split: str, n: int, gen_cfg=None, cache_dir: str | Path = "", progress: bool = False) -> list:
+def real_motion_library(mix: RealMotionMix, split: str = "train"):
+    """The ``data.real_world.ClipLibrary`` of the cache's `split` clips ("train" or "held_out") of `mix.datasets`."""
+    from seeme_ros.data import motion_cache as mc
+    from seeme_ros.data.real_world import ClipLibrary, clip_kind
+
+    cfg = mc.load_config()
+    root = Path(mix.cache_root).expanduser() if mix.cache_root else mc.default_cache_root()
+    train, held = mc.split_clips(root, cfg)
+    entries = mc.load_index(root)["clips"]
+    ids = [c for c in {"train": train, "held_out": held}[split]
+           if entries[c].get("dataset") in mix.datasets and clip_kind(entries[c])]  # fmt: skip
+    if not ids:
+        raise ValueError(f"{root}: no usable {split} clip of {list(mix.datasets)} in the motion cache "
+                         "(seeme-convert bvh-dir DATASET first)")  # fmt: skip
+    return ClipLibrary(mc.load_clips(ids, root), cfg.fps), ids
+
+
+def is_real_index(k: int, fraction: float) -> bool:
+    """Episode k of a split is a real-motion one: evenly spread, round(n * fraction) of the first n (any n)."""
+    return fraction > 0 and math.floor((k + 1) * fraction + 0.5) > math.floor(k * fraction + 0.5)
+
+
+def load_episodes(split: str, n: int, gen_cfg=None, cache_dir: str | Path = "", progress: bool = False,
+                  real: RealMotionMix | None = None, library=None) -> list:  # fmt: skip
     """The first `n` episodes of a split ("train", "val", "test"), generated (`synthetic.Episode`) or read from the
-    cache (`EpisodeArrays`)."""
+    cache (`EpisodeArrays`). With `real` (fraction > 0), episodes `is_real_index` are the real-motion world's
+    (`data.real_world.real_motion_episode` of the same seed; `library`: a ClipLibrary, else `real_motion_library`)."""
     from seeme_ros.data import synthetic
 
     gen_cfg = synthetic_config() if gen_cfg is None else gen_cfg
     seeds = synthetic.split_seeds(split, n, gen_cfg)
+    frac = real.fraction if real is not None else 0.0
     cache = Path(cache_dir).expanduser() / f"synthetic-{_cfg_key(gen_cfg)}" if cache_dir else None
-    if cache is not None:
-        cache.mkdir(parents=True, exist_ok=True)
-    it = seeds
+    real_cache = None
+    if frac > 0 and any(is_real_index(k, frac) for k in range(len(seeds))):
+        if library is None:
+            library, ids = real_motion_library(real)
+        else:
+            ids = sorted(c.clip for c in library.clips)
+        if cache_dir:  # keyed by the generator config and the exact clip set
+            key = hashlib.sha256((_cfg_key(gen_cfg) + json.dumps(sorted(ids))).encode()).hexdigest()[:10]
+            real_cache = Path(cache_dir).expanduser() / f"real-{key}"
+    for c in (cache, real_cache):
+        if c is not None:
+            c.mkdir(parents=True, exist_ok=True)
+    it = list(enumerate(seeds))
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(seeds, desc=f"episodes ({split})", unit="ep")
+        it = tqdm(it, desc=f"episodes ({split})", unit="ep")
     out = []
-    for seed in it:
-        path = cache / f"{int(seed)}.npz" if cache is not None else None
+    for k, seed in it:
+        is_real = is_real_index(k, frac)
+        folder = real_cache if is_real else cache
+        path = folder / f"{int(seed)}.npz" if folder is not None else None
         if path is not None and path.is_file():
             try:
                 out.append(load_episode(path))
                 continue
             except (OSError, ValueError, KeyError):
                 path.unlink(missing_ok=True)  # a broken cache entry is regenerated
-        ep = synthetic.generate_episode(int(seed), gen_cfg)
+        if is_real:
+            from seeme_ros.data.real_world import real_motion_episode
+
+            ep = real_motion_episode(int(seed), library, gen_cfg)
+        else:
+            ep = synthetic.generate_episode(int(seed), gen_cfg)
         if path is not None:
             save_episode(path, ep)
         out.append(ep)

@@ -105,6 +105,22 @@ def from_episode(ep, name: str | None = None, interactee: str = "noisy", noise_s
     )
 
 
+def from_real_episode(ep, name: str, interactee: str = "noisy", noise_seed: int = 0, noise_cfg=None) -> EvalInputs:
+    """A real-motion-world episode (``data.real_world.real_motion_episode``) fed like ``from_episode``, with the
+    wearer's ground truth only on the frames where the wearer moves with a real clip
+    (``frame_labels["real_motion"][:, 0]``): the procedural frames are not scored. None when the wearer has no real
+    frame."""
+    real = np.asarray(ep.frame_labels["real_motion"][:, 0], bool)
+    if not real.any():
+        return None
+    inp = from_episode(ep, name, interactee, noise_seed, noise_cfg, source="real_motion")
+    idx = np.flatnonzero(real)
+    inp.gt_stamps_ns = inp.gt_stamps_ns[idx]
+    inp.gt = ep.wearer[idx]
+    inp.notes.append(f"wearer ground truth on the {idx.size} of {real.size} frames played by real clips")
+    return inp
+
+
 def from_egobody(seq) -> EvalInputs:
     """A ``data.egobody.EgoBodySequence``: headset frames and poses at its PV frames, the interactee's ground truth
     where it is observed (``interactee_valid``), the wearer's ground truth where it exists."""

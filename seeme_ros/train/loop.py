@@ -25,7 +25,9 @@ from seeme_ros.data.windows import (
     MotionDataset,
     WindowSet,
     build_windows,
+    is_real_index,
     load_episodes,
+    real_motion_library,
     synthetic_config,
 )
 from seeme_ros.model import ModelConfig, SeeMe, count_parameters
@@ -147,19 +149,34 @@ class Stage:
         self.trainable(model).train()
 
 
+def _load_init(path: str, require_denoiser: bool):
+    try:
+        return load_checkpoint(path, require_denoiser=require_denoiser)
+    except CheckpointError as e:
+        raise TrainError(f"init checkpoint: {e}") from e
+
+
 class VAEStage(Stage):
     name = "vae"
 
     def build_model(self, cfg):
         mcfg = ModelConfig.load(cfg.model)
-        return SeeMe(mcfg, with_denoiser=False), mcfg, {}
+        model = SeeMe(mcfg, with_denoiser=False)
+        meta = {}
+        if cfg.init_dir:  # fine-tune: its VAE weights and feature statistics (kept: not refit on the new data)
+            init, meta = _load_init(cfg.init_dir, require_denoiser=False)
+            if init.cfg.vae != mcfg.vae or init.cfg.features != mcfg.features:
+                raise TrainError(f"{cfg.init_dir}: its VAE config differs from model {cfg.model!r}")
+            model.vae.load_state_dict(init.vae.state_dict())
+            model.load_stats(init.stats())
+        return model, mcfg, meta
 
     def trainable(self, model):
         return model.vae
 
     def objective(self, model, cfg, train_ws, device, resume, seed, say):
         dataset = MotionDataset(train_ws)
-        if not resume:
+        if not resume and not cfg.init_dir:
             with torch.no_grad():
                 feats = model.codec.encode(dataset.orient, dataset.pose, dataset.transl)
                 model.feat_norm.fit(feats.to(device))
@@ -186,6 +203,12 @@ class DenoiserStage(Stage):
         model.vae.load_state_dict(vae_model.vae.state_dict())
         model.load_stats(vae_model.stats())
         model.vae.requires_grad_(False)
+        if cfg.init_dir:  # fine-tune: its denoiser weights (the latent statistics are refit on the new VAE's latents)
+            init, _ = _load_init(cfg.init_dir, require_denoiser=True)
+            try:
+                model.denoiser.load_state_dict(init.denoiser.state_dict())
+            except RuntimeError as e:
+                raise TrainError(f"{cfg.init_dir}: its denoiser does not fit model config: {e}") from e
         return model, mcfg, vae_meta
 
     def trainable(self, model):
@@ -215,6 +238,14 @@ class DenoiserStage(Stage):
 
 
 STAGES: dict[str, Stage] = {s.name: s for s in (VAEStage(), DenoiserStage())}
+
+
+def _licences(mix) -> dict:
+    """{dataset: {"licence", "citation"}} of the real-motion datasets trained on (config/data/real_motion.yaml)."""
+    from seeme_ros.data import motion_cache as mc
+
+    rm = mc.load_config()
+    return {d: {"licence": rm.dataset(d).licence, "citation": rm.dataset(d).citation} for d in mix.datasets}
 
 
 # ---- the loop ----------------------------------------------------------------------------------------------------
@@ -281,8 +312,19 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
     wcfg = mcfg.window
     gen_cfg = synthetic_config(cfg.data.synthetic_config)
     t0 = time.time()
-    train_eps = load_episodes("train", cfg.data.episodes, gen_cfg, cfg.data.cache_dir, progress=main_proc)
-    val_eps = load_episodes("val", cfg.data.val_episodes, gen_cfg, cfg.data.cache_dir, progress=main_proc)
+    mix = cfg.data.real_motion
+    library = None
+    if mix.fraction > 0:
+        try:
+            library, clip_ids = real_motion_library(mix)
+        except (ValueError, OSError) as e:
+            raise TrainError(f"data.real_motion: {e}") from e
+        say(f"real motion: fraction {mix.fraction}, {len(clip_ids)} train clips of {list(mix.datasets)} "
+            f"({library.count('idle')} idle, {library.count('gesture')} gesture)")  # fmt: skip
+    train_eps = load_episodes("train", cfg.data.episodes, gen_cfg, cfg.data.cache_dir, progress=main_proc,
+                              real=mix, library=library)  # fmt: skip
+    val_eps = load_episodes("val", cfg.data.val_episodes, gen_cfg, cfg.data.cache_dir, progress=main_proc,
+                            real=mix, library=library)  # fmt: skip
     variants = cfg.data.noise_variants if stage.noise_variants else 0
     train_ws = build_windows(train_eps, wcfg, cfg.data.stride, variants, gen_cfg, seed=run.seed)
     val_ws = build_windows(val_eps, wcfg, wcfg.frames, 1, gen_cfg, seed=run.seed + 1)
@@ -342,6 +384,13 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
                 "val_episodes": cfg.data.val_episodes,
                 "train_windows": len(train_ws),
                 "stride": cfg.data.stride,
+                "real_motion": {
+                    "fraction": mix.fraction,
+                    "datasets": list(mix.datasets),
+                    "train_clips": len(library.clips) if library is not None else 0,
+                    "real_episodes": sum(is_real_index(k, mix.fraction) for k in range(cfg.data.episodes)),
+                    "licences": _licences(mix) if library is not None else {},
+                },
                 "generator_config": to_dict(gen_cfg) if hasattr(gen_cfg, "__dataclass_fields__") else repr(gen_cfg),
             },
             "git_commit": git_commit(),
@@ -351,6 +400,7 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
             "step": step,
             "metrics": metrics,
             "vae": {"dir": str(cfg.vae_dir), "metadata_step": start_meta.get("step")} if start_meta else None,
+            "init": str(cfg.init_dir) or None,
             "parameters": {
                 "vae": count_parameters(model.vae),
                 "denoiser": count_parameters(model.denoiser) if model.denoiser is not None else 0,
