@@ -119,3 +119,37 @@ def test_training_mix_interleaves_real_episodes_and_never_uses_the_held_out_slic
     np.testing.assert_array_equal(again[0].wearer.body_pose, eps[0].wearer.body_pose)
     np.testing.assert_array_equal(again[0].camera_pos, eps[0].camera_pos)
     assert again[0].scenario == eps[0].scenario
+
+
+def test_seeme_eval_real_motion_scores_only_the_held_out_real_frames(cache, tmp_path, monkeypatch):
+    """`seeme-eval --real-motion`: the real-motion world of the held-out clips (here ReActIdle 003), the wearer's
+    ground truth on its real frames only."""
+    import json
+
+    from test_eval import tiny_checkpoint
+
+    from seeme_ros.cli import eval as eval_cli
+    from seeme_ros.data.windows import RealMotionMix, real_motion_library
+    from seeme_ros.eval import inputs as ei
+
+    root, _ = cache
+    xdg = tmp_path / "xdg"
+    (xdg / "seeme_ros").mkdir(parents=True)
+    (xdg / "seeme_ros" / "motion").symlink_to(root)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(xdg))
+    lib, _ = real_motion_library(RealMotionMix(1.0, ("reactidle",)), "held_out")
+    ep = real_world.real_motion_episode(SEED, lib)
+    inp = ei.from_real_episode(ep, "x")
+    real = ep.frame_labels["real_motion"][:, 0]
+    assert 0 < len(inp.gt_stamps_ns) == int(real.sum()) < len(ep.wearer)
+    np.testing.assert_array_equal(inp.gt.body_pose, ep.wearer.body_pose[real])
+    ckpt = tiny_checkpoint(tmp_path / "ckpt")
+    out = tmp_path / "rm.json"
+    argv = ["--real-motion", "--real-datasets", "reactidle", "--split", "test", "--sequences", "2",
+            "--checkpoint", str(ckpt), "--settings", "full", "--steps", "2", "--no-progress", "--json", str(out)]
+    assert eval_cli.main(argv) == 0
+    doc = json.loads(out.read_text())
+    full = doc["settings"]["full"]
+    assert full["windows"] > 0 and full["frames_without_ground_truth"] > 0  # procedural frames are not scored
+    assert any("held-out clips" in n and "2 of 2 episodes" in n for n in doc["notes"])
+    assert eval_cli.main([*argv[:2], "bandai", *argv[3:]]) == 2  # no held-out Bandai clip in this cache
