@@ -57,7 +57,7 @@ class TrainConfig:
     stage: Literal["vae", "denoiser"]
     model: str = "default"  # model config; denoiser stage: "" = the VAE checkpoint's (`denoiser_model_config`)
     vae_dir: str = ""  # denoiser stage: directory of the trained VAE
-    init_dir: str = ""  # fine-tune: start the trained part (VAE: + its feature statistics) from this checkpoint
+    init_dir: str = ""  # fine-tune: start the trained part from this checkpoint (statistics are refit)
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     loss: LossConfig = field(default_factory=LossConfig)

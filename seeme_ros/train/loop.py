@@ -163,12 +163,12 @@ class VAEStage(Stage):
         mcfg = ModelConfig.load(cfg.model)
         model = SeeMe(mcfg, with_denoiser=False)
         meta = {}
-        if cfg.init_dir:  # fine-tune: its VAE weights and feature statistics (kept: not refit on the new data)
+        if cfg.init_dir:  # fine-tune: its VAE weights (the feature statistics are refit on the new data: the synthetic
+            # world leaves 75 of 147 features constant, std floored at 1e-4, which real motion moves)
             init, meta = _load_init(cfg.init_dir, require_denoiser=False)
             if init.cfg.vae != mcfg.vae or init.cfg.features != mcfg.features:
                 raise TrainError(f"{cfg.init_dir}: its VAE config differs from model {cfg.model!r}")
             model.vae.load_state_dict(init.vae.state_dict())
-            model.load_stats(init.stats())
         return model, mcfg, meta
 
     def trainable(self, model):
@@ -176,7 +176,7 @@ class VAEStage(Stage):
 
     def objective(self, model, cfg, train_ws, device, resume, seed, say):
         dataset = MotionDataset(train_ws)
-        if not resume and not cfg.init_dir:
+        if not resume:
             with torch.no_grad():
                 feats = model.codec.encode(dataset.orient, dataset.pose, dataset.transl)
                 model.feat_norm.fit(feats.to(device))
