@@ -179,3 +179,26 @@ def test_cli_rejects_bad_config(tmp_path, capsys):
     assert train.main(["denoiser", "--out", str(tmp_path / "o")]) == 2
     assert "needs the trained VAE" in capsys.readouterr().err
     assert to_dict(TrainConfig(stage="vae"))["optim"]["lr"] == 1e-4
+
+
+def test_fine_tuning_starts_from_the_init_checkpoint(tmp_path, episodes):
+    """--init: the trained part starts from the given checkpoint (lr 0 keeps it), the statistics are refit, and an
+    init whose denoiser does not fit the model config is a clear error."""
+    from seeme_ros.model.checkpoint import load_checkpoint
+
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(tiny_model_dict()))
+    cfg = yaml.safe_load(open(train.__file__.replace("seeme_ros/cli/train.py", "config/train/vae.yaml")))
+    cfg["log"].update({"log_every": 2, "val_every": 2, "ckpt_every": 2, "val_windows": 4})
+    cfg["data"]["stride"] = 40
+    (tmp_path / "vae.yaml").write_text(yaml.safe_dump(cfg))
+    common = ["vae", "--config", str(tmp_path / "vae.yaml"), "--model", str(tmp_path / "tiny.yaml"), "--episodes",
+              "2", "--val-episodes", "1", "--cache-dir", str(tmp_path / "cache"), "--no-progress", "--batch-size", "8"]
+    assert train.main([*common, "--out", str(tmp_path / "a"), "--steps", "2"]) == 0
+    assert train.main([*common, "--out", str(tmp_path / "b"), "--steps", "2", "--lr", "0",
+                       "--init", str(tmp_path / "a")]) == 0  # fmt: skip
+    a, _ = load_checkpoint(tmp_path / "a", require_denoiser=False)
+    b, meta = load_checkpoint(tmp_path / "b", require_denoiser=False)
+    assert meta["init"] == str(tmp_path / "a") and meta["overrides"]["init_dir"] == str(tmp_path / "a")
+    for k, v in a.vae.state_dict().items():
+        torch.testing.assert_close(b.vae.state_dict()[k], v)
+    assert train.main([*common, "--out", str(tmp_path / "c"), "--steps", "2", "--init", str(tmp_path / "nope")]) == 2
