@@ -376,6 +376,16 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
         except ImportError:
             say("tensorboard not installed: CSV log only")
 
+    # licences of the motion data these weights (and, for the denoiser, its VAE) were trained on
+    own = _licences(mix) if library is not None else {}
+    inherited = {}
+    if start_meta:
+        inherited = dict(((start_meta.get("data") or {}).get("real_motion") or {}).get("licences") or {})
+        inherited.update((start_meta.get("data_licences") or {}).get("datasets") or {})
+    datasets = {"synthetic": {"licence": "this package's", "citation": "seeme_ros.data.synthetic"}, **inherited, **own}
+    data_licences = {"datasets": datasets,
+                     "non_commercial": any("-NC" in d["licence"] for d in datasets.values())}  # fmt: skip
+
     def metadata(metrics: dict) -> dict:
         return {
             "data": {
@@ -401,6 +411,7 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
             "metrics": metrics,
             "vae": {"dir": str(cfg.vae_dir), "metadata_step": start_meta.get("step")} if start_meta else None,
             "init": str(cfg.init_dir) or None,
+            "data_licences": data_licences,
             "parameters": {
                 "vae": count_parameters(model.vae),
                 "denoiser": count_parameters(model.denoiser) if model.denoiser is not None else 0,
