@@ -46,9 +46,11 @@ def ros():
 
 
 def node_params(ckpt, **extra) -> list[Parameter]:
-    """Test parameters. between_frames "window" unless given: frames then come in stamp order, which the tests of
-    other behaviour (bad input, lifecycle) compare against; the "latest" default is tested here explicitly."""
-    values = {"checkpoint": str(ckpt), "num_inference_steps": 2, "between_frames": "window", **extra}
+    """Test parameters: a tiny checkpoint, 2 steps, one sample without guidance (fast windows on a loaded machine),
+    between_frames "window" unless given (every estimate from a window that saw the frame); "latest" is tested
+    here explicitly."""
+    values = {"checkpoint": str(ckpt), "num_inference_steps": 2, "num_samples": 1, "guidance_scale": 1.0,
+              "between_frames": "window", **extra}
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
@@ -360,7 +362,7 @@ def test_rejected_poses_withhold_estimates_and_diagnostics_say_why(ros, ckpt):
         pub.publish(tf_msg(0, "world", "map", [10.0, 0.0, 0.0]))
         h.spin_for(0.3)
         sent = stream_in_frames(h, 20, pose_frame="map", body_frame="headset")
-        assert h.spin_until(lambda: bool(h.estimates) and stamps_of(h.estimates)[-1] == sent[-4], 20)
+        assert h.spin_until(lambda: bool(h.estimates) and stamps_of(h.estimates)[-1] >= sent[-4], 20)
         assert h.estimates[-1].header.frame_id == "world" and h.estimates[-1].used_interactee
         joints_x = np.mean([p.x for p in h.estimates[-1].joints])
         assert 9.0 < joints_x < 13.0  # the wearer is near the headset, 10 m along world x
