@@ -15,10 +15,7 @@ import sys
 import threading
 
 from seeme_ros.data.bags import BagError, BagReader
-
-# msg_class is re-exported for code that still imports it from here (it lives in ros/playback.py); drop it once no
-# branch does.
-from seeme_ros.ros.playback import UnknownMessageType, msg_class, play  # noqa: F401
+from seeme_ros.ros.playback import UnknownMessageType, play
 
 
 def parse_args(argv=None):

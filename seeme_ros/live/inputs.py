@@ -155,14 +155,17 @@ class PoseTimeline:
             del self._t[: k - 1]
             del self._pose[: k - 1]
 
-    def snapshot(self) -> Poses | None:
+    def snapshot(self, since_ns: int | None = None) -> Poses | None:
+        """The samples from the last one at or before ``since_ns`` on (all without it): what one window needs."""
         if not self._t:
             return None
-        return Poses(np.asarray(self._t, np.int64), np.stack([p for p, _ in self._pose]),
-                     np.stack([q for _, q in self._pose]))  # fmt: skip
+        k = 0 if since_ns is None else max(0, bisect.bisect_right(self._t, since_ns) - 1)
+        return Poses(np.asarray(self._t[k:], np.int64), np.stack([p for p, _ in self._pose[k:]]),
+                     np.stack([q for _, q in self._pose[k:]]))  # fmt: skip
 
-    def newest_ns(self) -> int | None:
-        return self._t[-1] if self._t else None
+
+def _stamp(sample: tuple) -> int:
+    return sample[0]
 
 
 class BodyTimelines:
@@ -181,7 +184,7 @@ class BodyTimelines:
             raise ValueError(f"interactee frame must be one of {', '.join(INPUT_FRAMES)}, got {frame!r}")
         buf = self._bodies.setdefault(body_id, [])
         item = (int(stamp_ns), seq, _FRAME_CODE[frame])
-        i = bisect.bisect_left([s[0] for s in buf], int(stamp_ns))
+        i = bisect.bisect_left(buf, int(stamp_ns), key=_stamp)
         if i < len(buf) and buf[i][0] == int(stamp_ns):
             buf[i] = item
         else:
@@ -190,15 +193,18 @@ class BodyTimelines:
     def prune(self, horizon_ns: int) -> None:
         for bid in list(self._bodies):
             buf = self._bodies[bid]
-            k = bisect.bisect_left([s[0] for s in buf], horizon_ns)
+            k = bisect.bisect_left(buf, horizon_ns, key=_stamp)
             if k > 1:
                 del buf[: k - 1]
             if buf and buf[-1][0] < horizon_ns:
                 del self._bodies[bid]
 
-    def snapshot(self) -> dict[str, BodyTrack]:
-        return {
-            bid: BodyTrack(np.asarray([s[0] for s in buf], np.int64), SmplSequence.concat(s[1] for s in buf),
-                           np.asarray([s[2] for s in buf], np.int64))
-            for bid, buf in self._bodies.items()
-        }  # fmt: skip
+    def snapshot(self, since_ns: int | None = None) -> dict[str, BodyTrack]:
+        """Each body's samples from the last one at or before ``since_ns`` on (all without it)."""
+        out = {}
+        for bid, buf in self._bodies.items():
+            k = 0 if since_ns is None else max(0, bisect.bisect_right(buf, since_ns, key=_stamp) - 1)
+            part = buf[k:]
+            out[bid] = BodyTrack(np.asarray([s[0] for s in part], np.int64), SmplSequence.concat(s[1] for s in part),
+                                 np.asarray([s[2] for s in part], np.int64))  # fmt: skip
+        return out

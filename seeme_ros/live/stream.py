@@ -377,14 +377,16 @@ class WindowStream:
         self._last_job_index = frames_[-1][0]
         self._window_index += 1
         self.counters.windows_started += 1
+        # only the samples this window can use (the history keeps more): the interactee timeout before its first frame
+        since = frames_[0][1] - int(self.cfg.interactee_timeout * NS) - NS
         return WindowJob(
             epoch=self.epoch,
             window_index=self._window_index,
             indices=[f[0] for f in frames_],
             stamps_ns=[f[1] for f in frames_],
             arrivals=[f[2] for f in frames_],
-            poses=self._poses.snapshot(),
-            bodies=self._bodies.snapshot() if self.cfg.use_interactee else {},
+            poses=self._poses.snapshot(since),
+            bodies=self._bodies.snapshot(since) if self.cfg.use_interactee else {},
             scene=self._scene if self.cfg.use_scene else None,
         )
 
