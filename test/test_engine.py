@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import torch
 
-from seeme_ros.body.fk import sequence_joints
+from seeme_ros.body.fk import fk_numpy, sequence_joints
 from seeme_ros.body.rotations import np_aa_to_mat
 from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
-from seeme_ros.model.engine import fk_numpy, polar_rotation
+from seeme_ros.model.engine import nearest_rotation, polar, unconverged
 from seeme_ros.model.estimator import Estimator
 from seeme_ros.sim.world import random_window
 
@@ -74,6 +74,29 @@ def test_estimate_carries_fk_of_the_mean_and_reuses_condition_tokens(engines):
     np.testing.assert_array_equal(again.joints, est.joints)
     moved = onnx.estimate(replace(win, scene=win.scene + np.float32(0.01)), num_samples=4, steps=2, guidance=3.0)
     assert onnx.tokens.misses == misses + 1 and np.abs(moved.joints - est.joints).max() > 0
+
+
+def test_mean_of_widely_spread_samples_is_the_svd_projection(engines):
+    """Where the decoder graph's polar iteration does not converge (a mean of samples far apart), the published mean
+    is the exact chordal mean (SVD projection), and the mean's FK follows it."""
+    import roma
+
+    eager, _, _ = engines
+    torch.manual_seed(1)
+    rot = roma.random_rotmat((3, 60, 24)).float().numpy()  # 3 unrelated samples
+    tr = np.random.default_rng(0).normal(size=(3, 60, 3)).astype(np.float32)
+    graph_mean = polar(torch.from_numpy(rot.mean(0))).numpy()
+    assert unconverged(graph_mean).any()
+    est = eager._package(rot, tr, graph_mean, np.zeros((3, 128), np.float32), {"interactee": 0, "scene": 0,
+                         "camera": 0}, None)  # fmt: skip
+    want = roma.special_procrustes(torch.from_numpy(rot.mean(0)).double()).numpy()
+    got = np_aa_to_mat(np.concatenate([est.mean.global_orient[:, None], est.mean.body_pose], 1))
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    j, r = sequence_joints(est.mean)
+    np.testing.assert_allclose(est.mean_joints, j, atol=1e-4)
+    np.testing.assert_allclose(est.mean_rotations, r, atol=1e-4)
+    np.testing.assert_allclose(est.samples.body_pose, roma.rotmat_to_rotvec(torch.from_numpy(rot[:, :, 1:])).numpy(),
+                               atol=1e-4)  # fmt: skip
 
 
 def test_steps_zero_means_the_checkpoints_own(engines):
@@ -145,10 +168,14 @@ def test_numpy_rotation_helpers():
     base = roma.random_rotmat((60, 24))
     noisy = roma.special_procrustes(base[None] + 0.2 * torch.randn(5, 60, 24, 3, 3)).double().numpy()
     want = roma.special_procrustes(torch.from_numpy(noisy.mean(0))).numpy()
-    np.testing.assert_allclose(polar_rotation(noisy.mean(0)), want, atol=1e-6)
-    spread = roma.random_rotmat((4, 200)).double().numpy()  # means of random rotations: SVD fallback cases
-    got = polar_rotation(spread.mean(0))
-    np.testing.assert_allclose(got, roma.special_procrustes(torch.from_numpy(spread.mean(0))).numpy(), atol=1e-6)
+    got = polar(torch.from_numpy(noisy.mean(0)).float()).numpy()  # the decoder graph's (float32) projection
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert not unconverged(got).any()
+    spread = roma.random_rotmat((4, 200)).double().numpy()  # means of random rotations: some do not converge
+    bad = unconverged(polar(torch.from_numpy(spread.mean(0)).float()).numpy())
+    assert bad.any() and not bad.all()
+    exact = roma.special_procrustes(torch.from_numpy(spread.mean(0))).numpy()
+    np.testing.assert_allclose(nearest_rotation(spread.mean(0)), exact, atol=1e-6)
     from seeme_ros.body.fk import BuiltinSkeleton
 
     sk = BuiltinSkeleton()

@@ -47,7 +47,9 @@ def mat_to_quat_xyzw(mat: torch.Tensor) -> torch.Tensor:
 
 # ---- numpy helpers (float64 inside; float32 inputs give float32 outputs, everything else float64) ----------------
 # scipy's Rotation (compiled, numpy in and out) rather than a torch round trip per call: these run per window on the
-# live path, where a torch call costs more in Python overhead than the math itself.
+# live path, where a torch call costs more in Python overhead than the math itself. Matrices must be rotations (up to
+# float32 rounding, e.g. products of rotations): they are not re-orthonormalised (``assume_valid``: scipy's check and
+# projection cost 6-14x the conversion, 0.17 vs 0.03 ms for 24 matrices).
 
 
 def _out_dtype(x: np.ndarray):
@@ -61,17 +63,40 @@ def _rot(x: np.ndarray, tail: int, make) -> tuple[Rotation, tuple]:
     return make(flat), batch
 
 
+def _rotvec_to_quat(rv: np.ndarray) -> np.ndarray:
+    """(..., 3) axis-angle -> (..., 4) unit quaternions xyzw. scipy's from_rotvec / as_rotvec cost ~0.45 us per
+    rotation (2.6 ms for a window's 5760) against ~0.1 us for these two and its quaternion <-> matrix conversions."""
+    angle = np.linalg.norm(rv, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    small = angle < 1e-6  # sin(x/2)/x by its series: no 0/0
+    k = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
+    return np.concatenate([rv * k, np.cos(half)], -1)
+
+
+def _quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions xyzw -> (..., 3) axis-angle, angle in [0, pi]."""
+    q = np.where(q[..., 3:] < 0, -q, q)
+    n = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(n, q[..., 3:])
+    small = n < 1e-9  # angle / sin(angle / 2) -> 2 / w
+    return q[..., :3] * np.where(small, 2.0 / q[..., 3:], angle / np.where(small, 1.0, n))
+
+
 def np_aa_to_mat(aa) -> np.ndarray:
     aa = np.asarray(aa)
-    r, batch = _rot(aa, 1, Rotation.from_rotvec)
+    r, batch = _rot(aa, 1, lambda flat: Rotation.from_quat(_rotvec_to_quat(flat)))
     return r.as_matrix().reshape(batch + (3, 3)).astype(_out_dtype(aa))
+
+
+def _from_rotmats(flat: np.ndarray) -> Rotation:
+    return Rotation.from_matrix(flat, assume_valid=True)
 
 
 def np_mat_to_aa(mat) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> axis-angle (..., 3), angle in [0, pi]."""
     mat = np.asarray(mat)
-    r, batch = _rot(mat, 2, Rotation.from_matrix)
-    return r.as_rotvec().reshape(batch + (3,)).astype(_out_dtype(mat))
+    r, batch = _rot(mat, 2, _from_rotmats)
+    return _quat_to_rotvec(r.as_quat()).reshape(batch + (3,)).astype(_out_dtype(mat))
 
 
 def np_quat_xyzw_to_mat(q) -> np.ndarray:
@@ -84,7 +109,7 @@ def np_quat_xyzw_to_mat(q) -> np.ndarray:
 def np_mat_to_quat_xyzw(mat) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) xyzw with w >= 0."""
     mat = np.asarray(mat)
-    r, batch = _rot(mat, 2, Rotation.from_matrix)
+    r, batch = _rot(mat, 2, _from_rotmats)
     return r.as_quat(canonical=True).reshape(batch + (4,)).astype(_out_dtype(mat))
 
 
@@ -119,7 +144,7 @@ def slerp_resample(times, rotvecs, new_times) -> np.ndarray:
     i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
     w = (t - times[i]) / (times[i + 1] - times[i])
     inner = rv.shape[1:-1]
-    q = Rotation.from_rotvec(rv.reshape(-1, 3).astype(np.float64)).as_quat().reshape(rv.shape[:-1] + (4,))
+    q = _rotvec_to_quat(rv.astype(np.float64))
     q0, q1 = q[i], q[i + 1]  # (S, ..., 4)
     dot = np.sum(q0 * q1, axis=-1, keepdims=True)
     q1 = np.where(dot < 0, -q1, q1)  # the shortest arc
@@ -132,8 +157,7 @@ def slerp_resample(times, rotvecs, new_times) -> np.ndarray:
     b = np.where(small, wt, np.sin(wt * theta) / np.where(small, 1.0, sin))
     qt = a * q0 + b * q1
     qt /= np.linalg.norm(qt, axis=-1, keepdims=True)
-    out = Rotation.from_quat(qt.reshape(-1, 4)).as_rotvec()
-    return out.reshape((new_times.shape[0],) + inner + (3,)).astype(_out_dtype(rv))
+    return _quat_to_rotvec(qt).reshape((new_times.shape[0],) + inner + (3,)).astype(_out_dtype(rv))
 
 
 def yaw_matrix(yaw):

@@ -3,8 +3,8 @@
 The estimator (model/estimator.py) calls, per window: `encode` (a motion window -> raw VAE posterior mean: the
 interactee, or a warm start), the condition encoders (`condition_token`: interactee latent / scene points / headset
 trajectory -> tokens, each with its type embedding; `null_token` for an absent one), `denoise` once per sampling step,
-and `decode` (normalised latent -> local joint rotation matrices and root translation). The sampler math between the
-steps is numpy (model/sampling.py).
+and `decode` (normalised latents -> the samples' local joint rotations and root translations, and their
+chordal-mean rotations). The sampler math between the steps is numpy (model/sampling.py).
 
 Two engines implement the same functions from the same `nn.Module` wrappers below:
   - `TorchNets`: eager PyTorch (training, fallback, any device);
@@ -19,11 +19,11 @@ import roma
 import torch
 from torch import nn
 
-from seeme_ros.body.skeleton import PARENTS
 from seeme_ros.model import SeeMe
 from seeme_ros.model.features import NUM_ROT
 
 ENGINES = ("torch", "onnx")
+POLAR_ITERS = 4  # enough for the means of K nearby samples (measured); the rest go to nearest_rotation
 
 
 # ---- the graphs (nn.Module wrappers shared by both engines) -------------------------------------------------------
@@ -88,8 +88,11 @@ class DenoiseGraph(nn.Module):
 
 
 class DecodeGraph(nn.Module):
-    """Normalised latent (B, L, Dz) -> local rotation matrices (B, F, 24, 3, 3) (root first), their axis-angle
-    (B, F, 24, 3), root transl (B, F, 3)."""
+    """Normalised latents of B samples (B, L, Dz) -> the samples' local rotation matrices (B, F, 24, 3, 3) (root
+    first) and root translations (B, F, 3), and their chordal-mean local rotations (F, 24, 3, 3) (``polar`` of the mean
+    matrix), the published point estimate. Axis-angle and forward kinematics are left to the caller
+    (``model.estimator``, numpy): only the mean's axis-angle is needed per window, and onnxruntime's MatMul on
+    thousands of 3x3 matrices (the FK chain) is slower than numpy's (measured: 2.8 vs 1.2 ms for 5 x 60 frames)."""
 
     def __init__(self, model: SeeMe):
         super().__init__()
@@ -106,50 +109,43 @@ class DecodeGraph(nn.Module):
             rot = roma.special_gramschmidt(flat.reshape(-1, 2, 3).transpose(-1, -2), epsilon=1e-8)
         else:
             rot = roma.rotvec_to_rotmat(flat)
-        aa = roma.rotmat_to_rotvec(rot)
-        return rot.reshape(-1, F, NUM_ROT, 3, 3), aa.reshape(-1, F, NUM_ROT, 3), raw[..., -3:]
+        rot = rot.reshape(-1, F, NUM_ROT, 3, 3)
+        return rot, raw[..., -3:], polar(rot.mean(0))
 
 
-def fk_numpy(rot: np.ndarray, transl: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Built-in skeleton FK (body/fk.kinematic_chain) in numpy from local rotation matrices: rot (..., 24, 3, 3),
-    transl (..., 3), rest joints (24, 3) -> joints (..., 24, 3), global rotations (..., 24, 3, 3). 23 batched 3x3
-    products: about 1 ms for 5 x 60 frames, where the torch chain costs several."""
-    rot = np.ascontiguousarray(np.moveaxis(rot, -3, 0))  # joint-major (24, ..., 3, 3)
-    G = np.empty_like(rot)
-    J = np.empty(rot.shape[:-1], rot.dtype)
-    G[0] = rot[0]
-    J[0] = rest[0]
-    for j in range(1, len(PARENTS)):
-        p = PARENTS[j]
-        np.matmul(G[p], rot[j], out=G[j])
-        J[j] = J[p] + G[p] @ (rest[j] - rest[p]).astype(rot.dtype)
-    return np.moveaxis(J, 0, -2) + transl[..., None, :], np.moveaxis(G, 0, -3)
-
-
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """np.cross for (..., 3) without its per-call argument handling (a few us each, called 18 times per window)."""
+def _cross(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
     v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0], -1)
+    return torch.stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0], -1)
 
 
-def polar_rotation(m: np.ndarray, iters: int = 6) -> np.ndarray:
-    """The rotation nearest (Frobenius) to each 3x3 matrix (..., 3, 3): the chordal mean's projection. Newton's polar
-    iteration X <- (X + X^-T) / 2 (X^-T from cofactors), SVD (with the determinant fixed to +1) for the matrices
-    where it does not converge (near-singular or reflected means of widely spread samples)."""
-    x = m.astype(np.float64)
+def polar(m: torch.Tensor, iters: int = POLAR_ITERS) -> torch.Tensor:
+    """The rotation nearest (Frobenius) to each 3x3 matrix (..., 3, 3), the chordal mean's projection, by Newton's
+    polar iteration X <- (X + X^-T) / 2 with X^-T from cofactors (elementwise ops only: it exports to ONNX, which has
+    no SVD). Quadratic convergence for the means of nearby rotations; a near-singular or reflected mean (samples
+    spread over more than ~90 degrees) does not converge: ``nearest_rotation`` checks and repairs those."""
+    x = m
     for _ in range(iters):
-        a, b, c = x[..., 0, :], x[..., 1, :], x[..., 2, :]  # rows; cof(X) rows are cross products of rows
-        cof = np.stack([_cross(b, c), _cross(c, a), _cross(a, b)], -2)
+        a, b, c = x[..., 0, :], x[..., 1, :], x[..., 2, :]  # rows; the rows of cof(X) are cross products of rows
+        cof = torch.stack([_cross(b, c), _cross(c, a), _cross(a, b)], -2)
         det = (a * cof[..., 0, :]).sum(-1)
-        x = 0.5 * (x + cof / np.where(np.abs(det) < 1e-6, 1.0, det)[..., None, None])
-    err = np.abs(np.swapaxes(x, -1, -2) @ x - np.eye(3)).max((-1, -2))
-    bad = (err > 1e-10) | (np.linalg.det(x) < 0)  # not converged to float64 precision: SVD
-    if bad.any():
-        u, _, vt = np.linalg.svd(m[bad].astype(np.float64))
-        u[..., :, -1] *= np.sign(np.linalg.det(u @ vt))[..., None]
-        x[bad] = u @ vt
-    return x.astype(m.dtype)
+        det = torch.where(det.abs() < 1e-6, torch.ones_like(det), det)
+        x = 0.5 * (x + cof / det[..., None, None])
+    return x
+
+
+def unconverged(x: np.ndarray, tol: float = 1e-4) -> np.ndarray:
+    """(...,) mask of the matrices of ``polar``'s output that are not rotations (float32 tolerance)."""
+    err = np.abs(np.swapaxes(x, -1, -2) @ x - np.eye(3, dtype=x.dtype)).max((-1, -2))
+    return (err > tol) | (np.linalg.det(x) < 0)
+
+
+def nearest_rotation(m: np.ndarray) -> np.ndarray:
+    """SVD projection of 3x3 matrices (..., 3, 3) onto SO(3) (determinant fixed to +1): the exact chordal-mean
+    projection, for the few means where ``polar`` does not converge."""
+    u, _, vt = np.linalg.svd(np.asarray(m, np.float64))
+    u[..., :, -1] *= np.sign(np.linalg.det(u @ vt))[..., None]
+    return (u @ vt).astype(m.dtype)
 
 
 def condition_graph(model: SeeMe, name: str) -> nn.Module:

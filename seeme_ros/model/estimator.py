@@ -13,29 +13,53 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
-from seeme_ros.body.fk import BuiltinSkeleton
+from seeme_ros.body.fk import BuiltinSkeleton, fk_numpy
 from seeme_ros.body.params import NUM_BETAS, SmplSequence
+from seeme_ros.body.rotations import np_mat_to_aa
 from seeme_ros.model import SeeMe
 from seeme_ros.model.checkpoint import checkpoint_id, load_checkpoint, resolve
 from seeme_ros.model.diffusion import LatentDiffusion
-from seeme_ros.model.engine import ENGINES, TorchNets, fk_numpy, polar_rotation
+from seeme_ros.model.engine import ENGINES, TorchNets, nearest_rotation, unconverged
 from seeme_ros.model.sampling import NumpySampler
 from seeme_ros.window import WindowInputs
 
 
-@dataclass
 class SmplSamples:
-    """K SMPL sequences as stacked arrays (canonical frame)."""
+    """K SMPL sequences as stacked arrays (canonical frame): global_orient (K, F, 3), body_pose (K, F, 23, 3), transl
+    (K, F, 3), betas (10,). ``from_rotmats`` keeps the decoder's local rotation matrices and converts them to
+    axis-angle on first use (K x F x 24 conversions, 2.5 ms at K = 4: paid only by callers that read the hypotheses'
+    parameters, e.g. ``publish_samples`` or best-of-K, not by every live window)."""
 
-    global_orient: np.ndarray  # (K, F, 3)
-    body_pose: np.ndarray  # (K, F, 23, 3)
-    transl: np.ndarray  # (K, F, 3)
-    betas: np.ndarray  # (10,)
+    def __init__(self, global_orient: np.ndarray, body_pose: np.ndarray, transl: np.ndarray, betas: np.ndarray):
+        self._aa = (global_orient, body_pose)
+        self._rotmats: np.ndarray | None = None
+        self.transl = transl
+        self.betas = betas
+
+    @classmethod
+    def from_rotmats(cls, rotmats: np.ndarray, transl: np.ndarray, betas: np.ndarray) -> SmplSamples:
+        """rotmats (K, F, 24, 3, 3) local rotations, root first."""
+        out = cls(None, None, transl, betas)
+        out._rotmats = rotmats
+        return out
+
+    def _axis_angle(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._aa[0] is None:
+            aa = np_mat_to_aa(self._rotmats)
+            self._aa = (aa[:, :, 0], aa[:, :, 1:])
+        return self._aa
+
+    @property
+    def global_orient(self) -> np.ndarray:
+        return self._axis_angle()[0]
+
+    @property
+    def body_pose(self) -> np.ndarray:
+        return self._axis_angle()[1]
 
     def __len__(self) -> int:
-        return int(self.global_orient.shape[0])
+        return int(self.transl.shape[0])
 
     def sequence(self, k: int) -> SmplSequence:
         return SmplSequence(self.global_orient[k], self.body_pose[k], self.transl[k], self.betas.copy())
@@ -54,13 +78,6 @@ class Estimate:
     used_camera: bool = False
     mean_rotations: np.ndarray | None = None  # (F, 24, 3, 3) global joint rotations of `mean` (same FK call)
     engine: str = ""  # "torch" or "onnx"
-
-
-def rotvecs(rotmats: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle, angle in [0, pi] (scipy)."""
-    shape = rotmats.shape[:-2]
-    r = Rotation.from_matrix(rotmats.reshape(-1, 3, 3), assume_valid=True)
-    return r.as_rotvec().reshape(*shape, 3).astype(np.float32)
 
 
 class _TokenCache:
@@ -105,6 +122,7 @@ class Estimator:
         self.metadata = metadata or {}
         self.device = torch.device(device)
         self.body_model = BuiltinSkeleton() if body_model is None else body_model
+        self._builtin = isinstance(self.body_model, BuiltinSkeleton)  # FK in numpy
         self.checkpoint_id = ckpt_id
         self.diffusion = LatentDiffusion(model.cfg.diffusion)
         self.sampler = NumpySampler(model.cfg.diffusion)
@@ -238,24 +256,27 @@ class Estimator:
                 raise ValueError(f"warm_start has {w0.size} values, the latent has {L * Dz}")
             warm = (w0.reshape(1, L, Dz) - self._latent_mean) / self._latent_std
         z = self.sampler.run(denoise, noise, steps, warm_start=warm, strength=warm_strength, generator=gen)
-        rot, aa, tr = nets.decode(z)
         latent = z * self._latent_std + self._latent_mean
-        return self._package(rot, aa, tr, latent, used, betas)
+        return self._package(*nets.decode(z), latent, used, betas)
 
-    def _package(self, rot, aa, tr, latent: np.ndarray, used: dict, betas) -> Estimate:
-        """rot (K, F, 24, 3, 3) local rotations, aa their axis-angle, tr (K, F, 3): the mean sequence, and FK of the
-        K samples and the mean in one batched call (numpy for the built-in skeleton, else the body model's)."""
+    def _package(self, rot, tr, mean_rot, latent: np.ndarray, used: dict, betas) -> Estimate:
+        """The decoder's outputs (engine.DecodeGraph): rot (K, F, 24, 3, 3) local rotations of the samples, tr (K, F,
+        3), mean_rot (F, 24, 3, 3) their chordal mean -> an Estimate, with FK of the K samples and the mean in one
+        batched call (numpy for the built-in skeleton, else the body model's). A mean rotation where the graph's polar
+        iteration did not converge (samples spread over more than ~90 degrees) is projected by SVD instead."""
         K = rot.shape[0]
         b = np.asarray(self.wearer_betas if betas is None else betas, np.float32).reshape(NUM_BETAS)
-        mean_rot = polar_rotation(rot.mean(0)) if K > 1 else rot[0]
-        mean_aa = rotvecs(mean_rot) if K > 1 else aa[0]
+        bad = unconverged(mean_rot)
+        if bad.any():
+            mean_rot = mean_rot.copy()
+            mean_rot[bad] = nearest_rotation(rot.mean(0)[bad])
         rot_all = np.concatenate([rot, mean_rot[None]], 0)
-        aa_all = np.concatenate([aa, mean_aa[None]], 0)
         tr_all = np.concatenate([tr, tr.mean(0, keepdims=True)], 0).astype(np.float32)
-        if isinstance(self.body_model, BuiltinSkeleton):
-            rest = self.body_model.rest_joints(torch.from_numpy(b).double()).numpy()
-            joints, grots = fk_numpy(rot_all, tr_all, rest)
+        mean_aa = np_mat_to_aa(mean_rot)
+        if self._builtin:
+            joints, grots = fk_numpy(rot_all, tr_all, self.body_model.rest_joints_np(b))
         else:
+            aa_all = np_mat_to_aa(rot_all)
             with torch.no_grad():
                 j, r = self.body_model.forward(torch.from_numpy(aa_all[:, :, 0]), torch.from_numpy(aa_all[:, :, 1:]),
                                                torch.from_numpy(tr_all), torch.from_numpy(b))  # fmt: skip
@@ -265,11 +286,10 @@ class Estimator:
             std = np.sqrt(((sj - sj.mean(0)) ** 2).sum(-1).mean(0)).astype(np.float32)
         else:
             std = np.zeros((0, 24), np.float32)
-        mean_seq = SmplSequence(aa_all[K, :, 0].copy(), aa_all[K, :, 1:].copy(), tr_all[K].copy(), b.copy())
         return Estimate(
-            samples=SmplSamples(aa_all[:K, :, 0], aa_all[:K, :, 1:], tr_all[:K], b.copy()),
+            samples=SmplSamples.from_rotmats(rot, tr, b.copy()),
             joints=sj,
-            mean=mean_seq,
+            mean=SmplSequence(mean_aa[:, 0].copy(), mean_aa[:, 1:].copy(), tr_all[K].copy(), b.copy()),
             mean_joints=joints[K],
             joint_std=std,
             latent=latent.reshape(K, -1).astype(np.float32),

@@ -29,7 +29,7 @@ from seeme_ros.config import to_dict
 from seeme_ros.model import SeeMe
 from seeme_ros.model.engine import DecodeGraph, DenoiseGraph, EncodeGraph, condition_graph, null_tokens
 
-EXPORT_VERSION = 2
+EXPORT_VERSION = 3  # 3: the decoder graph returns the mean rotations, not the axis-angle
 OPSET = 17
 MANIFEST = "manifest.json"
 
@@ -74,8 +74,8 @@ def _graphs(model: SeeMe) -> dict[str, tuple]:
             DecodeGraph(model),
             (torch.randn(B, L, Dz),),
             ["z"],
-            ["rotmats", "rotvecs", "transl"],
-            {"z": batch, "rotmats": batch, "rotvecs": batch, "transl": batch},
+            ["rotmats", "transl", "mean_rotmats"],
+            {"z": batch, "rotmats": batch, "transl": batch},
         ),
     }
     names = ["z_t", "t", "cond"]
