@@ -29,6 +29,8 @@
                                 # frames go through TF, or are rejected
     camera_frame: headset
     latency_budget: 0.033       # s; 0 = no graceful degradation
+    frame_deadline: 0.02        # s; with latest, a trigger frame still waiting this long leaves from the latest window
+                                # (measured, README: p95 39 -> 25 ms); 0 = it waits for its window
     headset_pose_source: topic  # topic (/headset/pose) | tf (world_frame -> camera_frame) | odometry (/headset/odom)
     stamp_tolerance: 1.0        # s: a frame stamp outside [previous, previous + wall time + this] is an outlier
     new_timeline_frames: 5      # consecutive agreeing outliers = a new timeline (looping bag) or a forward jump

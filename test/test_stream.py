@@ -157,7 +157,7 @@ def test_between_frames_latest_publishes_at_arrival_from_the_latest_window(estim
     assert [e.extrapolated_frames for e in published[16:]] == [1, 2, 3, 4, 5, 5, 5, 5]
     w = WindowStream(StreamConfig(stride=stride, between_frames="window"), estimator.window_cfg)
     assert all(moving_feed(w, i).estimates == [] for i in range(20))  # "window": nothing at arrival
-    assert s.estimate_superseded(late[0]) == []  # job 18 was superseded: its frame is out already
+    assert s.estimate_from_latest(late[0]) == []  # job 18 was superseded: its frame is out already
     assert s.run(late[1], estimator).frames == []  # window 21: every frame it covers is out; it becomes the latest
     job = moving_feed(s, 24).job
     st = moving_feed(s, 25)  # now from window 21, while window 24 runs: frame 24 first
@@ -206,7 +206,7 @@ def test_worker_publishes_every_frame_exactly_once(estimator, between):
                 st = moving_feed(s, i, bodies=False)
                 got.extend(st.estimates)
                 if st.job is not None and (old := w.submit(st.job)) is not None:
-                    got.extend(s.estimate_superseded(old))
+                    got.extend(s.estimate_from_latest(old))
             time.sleep(0.003)
         assert w.wait_idle(60)
     finally:
@@ -221,6 +221,75 @@ def test_worker_publishes_every_frame_exactly_once(estimator, between):
     else:
         assert c.frames_from_latest > 0, c
     assert w.errors == 0 and c.frames_published == c.frames_from_window + c.frames_from_latest == len(idx)
+
+
+def test_frame_deadline_publishes_late_trigger_frames_from_the_latest_window(estimator):
+    """Windows slower than the deadline: their trigger frames leave from the latest window before their window ends
+    (counted as overdue), the late window publishes nothing twice, every frame leaves once and in stamp order; with
+    frame_deadline 0 the trigger frames wait."""
+    from seeme_ros.live.deadline import FrameDeadline
+
+    class Slow:  # the estimator, 0.25 s per window after the first (which makes a latest window)
+        calls = 0
+
+        def __getattr__(self, name):
+            return getattr(estimator, name)
+
+        def estimate(self, *a, **kw):
+            self.calls += 1
+            if self.calls > 1:
+                time.sleep(0.25)
+            return estimator.estimate(*a, **kw)
+
+    def run(deadline):
+        s = WindowStream(StreamConfig(stride=4, num_inference_steps=1, between_frames="latest",
+                                      frame_deadline=deadline), estimator.window_cfg)  # fmt: skip
+        got, lock, ends = [], threading.Lock(), {}
+
+        def publish(frames_, who):
+            with lock:
+                got.extend((f, who, time.monotonic()) for f in frames_)
+
+        def on_result(r):
+            publish(r.frames, "window")
+            ends[r.window_index] = time.monotonic()
+
+        s.warmup(estimator)
+        w = StreamWorker(s, Slow(), on_result)
+        d = FrameDeadline(s, lambda frames_: publish(frames_, "deadline"))
+        jobs = {}
+        try:
+            for i in range(60):
+                with s.output_lock:
+                    st = moving_feed(s, i, bodies=False)
+                    publish(st.estimates, "arrival")
+                    if st.job is not None:
+                        jobs[st.job.indices[-1]] = st.job.window_index
+                        if (old := w.submit(st.job)) is not None:
+                            publish(s.estimate_from_latest(old), "superseded")
+                        d.watch(st.job)
+                time.sleep(0.01)
+            assert w.wait_idle(60)
+            time.sleep(0.05)
+        finally:
+            w.stop()
+            d.stop()
+        return s, d, got, jobs, ends
+
+    for deadline in (0.02, 0.0):
+        s, d, got, jobs, ends = run(deadline)
+        idx = [f.index for f, _, _ in got]
+        c = s.counters
+        assert len(set(idx)) == len(idx) and idx == sorted(idx) and idx[-1] == 59, idx
+        late = [(f, t) for f, who, t in got if who == "deadline"]
+        if deadline:
+            assert late and d.fired == c.frames_overdue == len(late), (d.fired, c)
+            for f, t in late:
+                assert f.source == "latest"
+                if f.index in jobs and jobs[f.index] in ends:  # a trigger frame whose window ran: it left first
+                    assert t < ends[jobs[f.index]]
+        else:
+            assert not late and c.frames_overdue == 0 and d.fired == 0
 
 
 def test_slerp_resampling_of_interactee():

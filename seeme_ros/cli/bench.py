@@ -59,6 +59,8 @@ ROWS = (  # (key, label, format)
     ("latency_p50_ms", "latency p50 (ms)", "{:.0f}"),
     ("latency_p95_ms", "latency p95 (ms)", "{:.0f}"),
     ("latency_p99_ms", "latency p99 (ms)", "{:.0f}"),
+    ("frames_overdue", "trigger frames overdue", "{}"),
+    ("live_mpjpe_mm", "live MPJPE (mm)", "{:.1f}"),
     ("windows_done", "windows run", "{}"),
     ("dropped_steps", "dropped steps", "{}"),
     ("inference_p50_ms", "node inference p50 (ms)", "{:.0f}"),
@@ -276,6 +278,8 @@ def run_config(spec: dict) -> dict:
             "latency_p50_ms": lat["p50"], "latency_p95_ms": lat["p95"], "latency_p99_ms": lat["p99"],
             "latency_frames": lat["frames"], "node_latency_p95_ms": s["node_latency_ms"]["p95"],
             "windows_done": res.counters.get("windows_done"), "dropped_steps": res.counters.get("windows_superseded"),
+            "frames_overdue": res.counters.get("frames_overdue"),
+            "live_mpjpe_mm": (s.get("metrics") or {}).get("per_frame", {}).get("mpjpe_mm"),
             "inference_p50_ms": res.inference_p50_ms, "inference_p95_ms": res.inference_p95_ms,
             "window_p95_ms": res.window_p95_ms,
             "governor_level": "off (budget 0)" if not params["latency_budget"] else None if gov["level"] is None

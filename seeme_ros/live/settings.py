@@ -227,6 +227,15 @@ class LiveSettings:
         True,
         float_range=(0.0, 10.0),
     )
+    frame_deadline: float = _spec(
+        "frame_deadline",
+        "With between_frames 'latest': a window's trigger frame that its window has not published this long (s) "
+        "after the frame arrived is published from the latest window, as the frames between windows are (bounds the "
+        "latency tail; the late window still publishes its other frames); 0 = it waits for its window or the next "
+        "frame.",
+        True,
+        float_range=(0.0, 10.0),
+    )
     stamp_tolerance: float = _spec(
         "stamp_tolerance",
         "A headset frame whose stamp goes backwards, or forward by more than the wall time since the previous frame "

@@ -17,13 +17,14 @@ frames a window job is cut from the last F frames. When the window ending at fra
 not-yet-published frame up to t is published from it, each with its own stamp, so each frame gets exactly one estimate
 (frames older than a window's first frame, possible only when the worker falls more than a window behind, are counted
 as dropped frames). Frames that start no window (between strides), and trigger frames whose window was superseded in the
-worker's queue (``estimate_superseded``), are published according to ``between_frames``:
+worker's queue or missed ``frame_deadline`` (``estimate_from_latest``), are published according to ``between_frames``:
 
 - ``"window"``: they wait for the next window that covers them (every estimate comes from a window that saw the frame).
 - ``"latest"``: once a window has completed, they are published at once, on the caller's thread, from the latest
   completed window (``Ledger.claim_from_latest``). Before the first window completes they wait as in ``"window"``.
-  A trigger frame is still published by its own window, so publication can run out of stamp order; each frame is
-  still published exactly once.
+  A trigger frame is published by its own window, unless a later frame arrives first or ``frame_deadline`` passes
+  (``live.deadline``): it then leaves from the latest window too. Publication is in stamp order (a claim takes the
+  earlier unpublished frames with it) and each frame is published exactly once.
 
 Inputs between frames: see ``live.inputs`` (resampling, coverage, frames of the interactee samples). With no pose at
 all the camera is static at the world origin (``pose_mode == "static"``). With no observed interactee frame, or the
@@ -112,6 +113,7 @@ class StreamCounters:
     frames_published: int = 0
     frames_from_window: int = 0  # published by a window that contains the frame
     frames_from_latest: int = 0  # published at arrival from the latest window (between_frames="latest")
+    frames_overdue: int = 0  # of those, trigger frames whose window missed frame_deadline (live.deadline)
     frames_dropped: int = 0
     resets: int = 0
     duplicate_frames: int = 0
@@ -316,10 +318,11 @@ class WindowStream:
         p, q = poses.at(np.asarray([stamp_ns], np.int64))
         return p[0], q[0]
 
-    def estimate_superseded(self, job: WindowJob) -> list[FrameEstimate]:
-        """A job that will not run (replaced by a newer one in the worker's queue): with between_frames="latest",
-        its trigger frame (and earlier unpublished frames) from the latest window, to publish now. Empty when the
-        frame waits for the newer window ("window" mode, no window completed yet, an old epoch, or published)."""
+    def estimate_from_latest(self, job: WindowJob) -> list[FrameEstimate]:
+        """A job whose window will not publish its trigger frame in time (replaced by a newer one in the worker's
+        queue, or late: ``live.deadline``): with between_frames="latest", its trigger frame (and earlier unpublished
+        frames) from the latest window, to publish now. Empty when the frame waits for a window ("window" mode, no
+        window completed yet, an old epoch) or is published already."""
         with self._lock:
             if self.cfg.between_frames != "latest" or job.epoch != self.epoch:
                 return []

@@ -318,7 +318,8 @@ def _pct(values, q) -> float | None:
 def _counter_report(core) -> dict:
     c = core.stream.counters
     return {"frames": c.frames, "windows_started": c.windows_started, "windows_done": c.windows_done,
-            "windows_superseded": c.windows_superseded, "frames_published": c.frames_published,
+            "windows_superseded": c.windows_superseded, "frames_overdue": c.frames_overdue,
+            "frames_published": c.frames_published,
             "frames_dropped": c.frames_dropped, "resets": c.resets, "duplicate_frames": c.duplicate_frames,
             "interactee_samples": c.interactee_samples, "pose_samples": c.pose_samples,
             "scenes": c.scenes, "published": core.published}  # fmt: skip
@@ -328,7 +329,8 @@ def _counter_report(core) -> dict:
 # the node's published count when every frame is published
 DIAGNOSTIC_COUNTERS = {
     "frames": "frames", "windows_started": "windows started", "windows_done": "windows done",
-    "windows_superseded": "dropped steps (superseded windows)", "frames_published": "frames published",
+    "windows_superseded": "dropped steps (superseded windows)", "frames_overdue": "frames overdue",
+    "frames_published": "frames published",
     "frames_dropped": "dropped frames", "resets": "window resets", "duplicate_frames": "duplicate frames",
     "interactee_samples": "interactee samples", "pose_samples": "pose samples", "scenes": "scenes",
     "published": "frames published",

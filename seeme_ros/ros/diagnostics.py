@@ -110,8 +110,9 @@ def node_report(core) -> DiagnosticArray:
         rep.add("outlier frames (stamp far from the running clock)", str(c.outlier_frames))
         rep.add("unstamped frames (stamp 0)", str(c.unstamped_frames))
         rep.add("flushed windows (end of input)", str(c.flushes))
-        for key in ("windows_started", "windows_done", "duplicate_frames", "interactee_samples", "pose_samples",
-                    "scenes"):  # fmt: skip - what an out-of-process client (seeme-demo, seeme-bench) reads back
+        # what an out-of-process client (seeme-demo, seeme-bench) reads back
+        for key in ("windows_started", "windows_done", "frames_overdue", "duplicate_frames", "interactee_samples",
+                    "pose_samples", "scenes"):  # fmt: skip
             rep.add(key.replace("_", " "), str(getattr(c, key)))
         rep.add("scene loaded", str(stream.has_scene))
         g = stream.governor

@@ -36,6 +36,7 @@ from sensor_msgs.msg import Image, PointCloud2
 
 from seeme_ros.body import frames as body_frames
 from seeme_ros.body.rotations import np_mat_to_quat_xyzw, np_quat_xyzw_to_mat
+from seeme_ros.live.deadline import FrameDeadline
 from seeme_ros.live.scene_feed import SceneFeed
 from seeme_ros.live.stream import WindowResult, WindowStream
 from seeme_ros.live.worker import StreamWorker
@@ -62,6 +63,7 @@ class SeemeCore:
         self.estimator = None
         self.stream: WindowStream | None = None
         self.worker: StreamWorker | None = None
+        self.deadline: FrameDeadline | None = None
         self.output: EstimatePublisher | None = None
         self.active = False
         self.configured = False
@@ -145,6 +147,7 @@ class SeemeCore:
             self.stream = None
             return False
         self.worker = StreamWorker(self.stream, self.estimator, self._on_result, self._on_worker_error)
+        self.deadline = FrameDeadline(self.stream, lambda frames_: self._publish_latest(frames_, time.perf_counter()))
         self._create_interfaces(settings)
         self.configured = True
         self.log.info(
@@ -199,6 +202,8 @@ class SeemeCore:
         self.active = False
         if self.worker is not None:
             self.worker.stop()
+        if self.deadline is not None:
+            self.deadline.stop()
         if self.scene_feed is not None:
             self.scene_feed.stop()
         if self.tf is not None:
@@ -213,6 +218,7 @@ class SeemeCore:
             self.output.destroy()
         self._subs, self.output = [], None
         self.worker = None
+        self.deadline = None
         self.stream = None
         self.estimator = None
         self.configured = False
@@ -258,8 +264,9 @@ class SeemeCore:
     def _submit(self, job, t0: float) -> None:
         """Queue a window (output lock held); a window it replaces publishes its frames from the latest one."""
         replaced = self.worker.submit(job)
+        self.deadline.watch(job)
         if replaced is not None:  # its trigger frame will not get its own window
-            self._publish_latest(self.stream.estimate_superseded(replaced), t0)
+            self._publish_latest(self.stream.estimate_from_latest(replaced), t0)
 
     def _flush_check(self) -> None:
         """Timer: after flush_timeout without frames, a window for the frames no window covers yet."""
