@@ -86,6 +86,10 @@ def test_engines_side_by_side(ckpt):  # noqa: F811
     res = bench.engine_comparison(str(ckpt), 2, 2, 1.0, repeats=2)
     assert res["engines"]["torch"]["median"] > 0 and res["engines"]["torch"]["n"] == 2
     assert ("ratio" in res) == ("onnx" in res["engines"])
+    for e in res["engines"].values():  # the estimator's own split of the window, summed for the networks
+        p = e["parts"]
+        assert set(p) == {"conditions", "sampling", "decode", "package", "total"} and 0 < e["networks"] <= p["total"]
+        assert abs(p["conditions"] + p["sampling"] + p["decode"] + p["package"] - p["total"]) < 0.5 * p["total"]
 
 
 def test_table_marks_missing_values_and_errors():

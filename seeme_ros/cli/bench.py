@@ -78,6 +78,9 @@ ROWS = (  # (key, label, format)
     ("engine_torch_ms", "window ms, torch (eager)", "{:.1f}"),
     ("engine_onnx_ms", "window ms, onnx", "{:.1f}"),
     ("engine_ratio", "eager / onnx", "{:.2f}"),
+    ("engine_torch_networks_ms", "networks ms, torch (eager)", "{:.1f}"),
+    ("engine_onnx_networks_ms", "networks ms, onnx", "{:.1f}"),
+    ("engine_ratio_networks", "eager / onnx, networks", "{:.2f}"),
     ("target_met", f"target (all, p95<={TARGET_P95_MS:.0f}, p99<={TARGET_P99_MS:.0f})", "{}"),
 )
 
@@ -182,10 +185,13 @@ def sample_window(est, seed: int = 0, scene_points: int | None = None):
 
 def window_times_ms(ests: dict, win, K: int, steps: int, guidance: float, repeats: int) -> dict[str, dict]:
     """Per-window time (ms: median, p90) of each estimator on the same window, interleaved (a change of load hits
-    them alike), after one warm-up window each."""
+    them alike), after one warm-up window each; ``parts``: the medians of the estimator's own split
+    (``Estimator.last_timings_ms``), and ``networks`` = conditions + sampling + decode (what the engine runs, with
+    the numpy step math; the numpy packaging after the decoder is the same code for both engines)."""
     import numpy as np
 
     times = {name: [] for name in ests}
+    parts = {name: [] for name in ests}
     for e in ests.values():
         e.estimate(win, num_samples=K, steps=steps, guidance=guidance, seed=0)
     for r in range(repeats):
@@ -193,8 +199,14 @@ def window_times_ms(ests: dict, win, K: int, steps: int, guidance: float, repeat
             t = time.perf_counter()
             e.estimate(win, num_samples=K, steps=steps, guidance=guidance, seed=r)
             times[name].append((time.perf_counter() - t) * 1e3)
-    return {n: {"median": float(np.median(v)), "p90": float(np.percentile(v, 90)), "n": len(v)}
-            for n, v in times.items()}  # fmt: skip
+            parts[name].append(dict(getattr(e, "last_timings_ms", {})))
+    out = {}
+    for n, v in times.items():
+        split = {k: float(np.median([p[k] for p in parts[n]])) for k in (parts[n][0] if parts[n] else {})}
+        nets = [p["conditions"] + p["sampling"] + p["decode"] for p in parts[n] if "decode" in p]
+        out[n] = {"median": float(np.median(v)), "p90": float(np.percentile(v, 90)), "n": len(v), "parts": split,
+                  "networks": float(np.median(nets)) if nets else None}  # fmt: skip
+    return out
 
 
 def engine_comparison(checkpoint, K: int, steps: int, guidance: float, repeats: int, threads: int = 1) -> dict:
@@ -216,6 +228,8 @@ def engine_comparison(checkpoint, K: int, steps: int, guidance: float, repeats: 
            "threads": threads}  # fmt: skip
     if "torch" in res and "onnx" in res:
         out["ratio"] = res["torch"]["median"] / res["onnx"]["median"]
+        if res["torch"]["networks"] and res["onnx"]["networks"]:
+            out["ratio_networks"] = res["torch"]["networks"] / res["onnx"]["networks"]
     return out
 
 
@@ -303,6 +317,9 @@ def run_config(spec: dict) -> dict:
             row["engine_torch_ms"] = eng["engines"].get("torch", {}).get("median")
             row["engine_onnx_ms"] = eng["engines"].get("onnx", {}).get("median")
             row["engine_ratio"] = eng.get("ratio")
+            row["engine_torch_networks_ms"] = eng["engines"].get("torch", {}).get("networks")
+            row["engine_onnx_networks_ms"] = eng["engines"].get("onnx", {}).get("networks")
+            row["engine_ratio_networks"] = eng.get("ratio_networks")
             row["engine_notes"] = eng["notes"]
     except DemoError as exc:
         row["error"] = str(exc)

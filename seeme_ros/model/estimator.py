@@ -7,6 +7,7 @@ Everything returned is in the window's canonical frame; `window.window_to_world`
 from __future__ import annotations
 
 import hashlib
+import time
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -132,6 +133,9 @@ class Estimator:
         self._latent_mean = model.latent_mean.detach().float().cpu().numpy()
         self._latent_std = float(model.latent_std)
         self.tokens = _TokenCache()
+        # where the last estimate's time went (ms): condition tokens, the sampler's loop (the denoiser calls and the
+        # numpy step math), the decoder graph, numpy packaging (mean axis-angle, FK, spread), and their total
+        self.last_timings_ms: dict[str, float] = {}
         self.engine_error = ""
         self.nets = TorchNets(model, device)
         if engine == "onnx":
@@ -228,7 +232,9 @@ class Estimator:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}")
         steps = int(steps or self.cfg.diffusion.sample_steps)
         K, L, Dz = num_samples, self.cfg.vae.latent_tokens, self.cfg.vae.latent_dim
+        t0 = time.perf_counter()
         tokens, used = self._conditions(win, use_interactee, use_scene, use_camera)
+        t1 = time.perf_counter()
         nets = self.nets
         cond = np.repeat(tokens, K, axis=0)
         if self.consistency or guidance == 1.0:
@@ -255,9 +261,17 @@ class Estimator:
             if w0.size != L * Dz:
                 raise ValueError(f"warm_start has {w0.size} values, the latent has {L * Dz}")
             warm = (w0.reshape(1, L, Dz) - self._latent_mean) / self._latent_std
+        t2 = time.perf_counter()
         z = self.sampler.run(denoise, noise, steps, warm_start=warm, strength=warm_strength, generator=gen)
+        t3 = time.perf_counter()
         latent = z * self._latent_std + self._latent_mean
-        return self._package(*nets.decode(z), latent, used, betas)
+        decoded = nets.decode(z)
+        t4 = time.perf_counter()
+        est = self._package(*decoded, latent, used, betas)
+        t5 = time.perf_counter()
+        self.last_timings_ms = {"conditions": (t1 - t0) * 1e3, "sampling": (t3 - t2) * 1e3,
+                                "decode": (t4 - t3) * 1e3, "package": (t5 - t4) * 1e3, "total": (t5 - t0) * 1e3}
+        return est
 
     def _package(self, rot, tr, mean_rot, latent: np.ndarray, used: dict, betas) -> Estimate:
         """The decoder's outputs (engine.DecodeGraph): rot (K, F, 24, 3, 3) local rotations of the samples, tr (K, F,
