@@ -39,6 +39,9 @@
     publish_samples: false
     warm_strength: 0.0          # measured: 0.5 cost +48 mm MPJPE (README)
     blend_frames: 4
+    head_anchor: true           # the estimated head follows the headset pose (README: measured)
+    headset_eye_forward: 0.09   # m; the offset the synthetic world and the BVH import place the headset at
+    headset_eye_up: 0.07        # m
     max_scene_points: 5000000
     marker_lifetime: 0.5
     torch_threads: 1            # intra-op threads; 0 = torch's default (one per core), much slower on 2 busy cores

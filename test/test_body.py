@@ -269,6 +269,15 @@ def test_canonical_frame_heading_and_origin():
     np.testing.assert_allclose(ahead, [1.0, 0.0, 0.0], atol=1e-12)
 
 
+def test_head_from_headset_inverts_headset_pose_from_head():
+    rng = np.random.default_rng(2)
+    head = rng.normal(size=(5, 3))
+    rot = Rotation.random(5, random_state=3).as_matrix()
+    cam_pos, cam_quat = frames.headset_pose_from_head(head, rot)
+    np.testing.assert_allclose(frames.head_from_headset(cam_pos, cam_quat), head, atol=1e-9)
+    assert np.linalg.norm(cam_pos - head, axis=-1).min() > 0.1  # the offset is not zero
+
+
 def test_canonical_frame_looking_straight_down_or_up():
     down = Rotation.from_euler("ZY", [0.7, np.pi / 2]).as_quat()  # x axis = -z; the top of the head points forward
     R, _ = frames.canonical_frame(np.zeros(3), down)

@@ -299,7 +299,7 @@ def test_mean_pose_baseline_a_runs_through_the_stream(estimator, capsys, ckpt, t
     assert isinstance(base, MeanPoseBaseline) and np.linalg.norm(base.offset) > 0.3  # people stand apart
     mp = runner.MeanPoseEstimator(base, estimator.window_cfg, estimator.body_model)
     inp = ei.from_episode(short_episode(0), interactee="clean")
-    est, windows = runner.replay(mp, inp, StreamConfig(stride=F, warm_strength=0.0))
+    est, windows = runner.replay(mp, inp, StreamConfig(stride=F, warm_strength=0.0, head_anchor=False))  # its own
     assert windows == 6 and len(est) == 96
     # every frame: the mean body pose, the pelvis at the mean offset from the true interactee, facing it
     pose = np.stack([f.smpl.body_pose[0] for f in est])
@@ -347,3 +347,10 @@ def test_continuity_options_act_on_overlapping_windows_only(ckpt, tmp_path):
     assert c["settings"]["full"]["accel_mm_per_frame2"] != d["settings"]["full"]["accel_mm_per_frame2"]
     with pytest.raises(SystemExit):
         eval_cli.parse_args(["--synthetic", "--warm-strength", "1.5"])
+    # head anchoring moves the body, not its pose: translation changes, pelvis-aligned MPJPE does not
+    e = run("e", "--head-anchor", "false")
+    assert a["head_anchor"] is True and e["head_anchor"] is False
+    fa, fe = a["settings"]["full"], e["settings"]["full"]
+    assert fa["mpjpe_mm"] == pytest.approx(fe["mpjpe_mm"], abs=1e-3) and fa["translation_mm"] != fe["translation_mm"]
+    with pytest.raises(SystemExit):
+        eval_cli.parse_args(["--synthetic", "--head-anchor", "maybe"])

@@ -120,7 +120,8 @@ def moving_feed(stream, i, bodies=True):
 
 def test_between_frames_latest_publishes_at_arrival_from_the_latest_window(estimator):
     stride = 3
-    s = WindowStream(StreamConfig(stride=stride, num_inference_steps=2, between_frames="latest"),
+    # without head anchoring: the velocity extrapolation (test_head_anchor_... covers the anchored frames)
+    s = WindowStream(StreamConfig(stride=stride, num_inference_steps=2, between_frames="latest", head_anchor=False),
                      estimator.window_cfg)  # fmt: skip
     with pytest.raises(RuntimeError, match="step"):
         s.push_frame(T0)
@@ -290,6 +291,36 @@ def test_frame_deadline_publishes_late_trigger_frames_from_the_latest_window(est
                     assert t < ends[jobs[f.index]]
         else:
             assert not late and c.frames_overdue == 0 and d.fired == 0
+
+
+def test_head_anchor_puts_the_estimated_head_under_the_headset(estimator):
+    """With head_anchor the published head joint of every frame is where the headset pose puts the wearer's head;
+    without it, wherever the (untrained) model put it. Rotations are the same either way."""
+    from seeme_ros.body import frames
+
+    out = {}
+    for anchor in (True, False):
+        s = WindowStream(StreamConfig(stride=4, num_inference_steps=1, head_anchor=anchor), estimator.window_cfg)
+        steps = [moving_feed(s, i) for i in range(20)]
+        jobs = [st.job for st in steps if st.job is not None]
+        out[anchor] = [f for job in jobs for f in s.run(job, estimator).frames]
+    stamps = np.array([f.stamp_ns for f in out[True]])
+    pos = np.stack([[0.03 * ((t - T0) // DT_NS), 0.0, 1.6] for t in stamps])
+    want = frames.head_from_headset(pos, np.tile([0, 0, 0, 1.0], (len(pos), 1)))
+    got = np.stack([f.joints[15] for f in out[True]])
+    np.testing.assert_allclose(got, want, atol=1e-4)  # every frame, the blended ones too
+    free = np.stack([f.joints[15] for f in out[False]])
+    assert np.abs(free - want).max() > 0.05
+    for a, b in zip(out[True], out[False], strict=True):
+        np.testing.assert_allclose(a.joint_rots, b.joint_rots, atol=1e-5)
+    # frames published from the latest window: the held pose under the headset at their own stamp
+    s = WindowStream(StreamConfig(stride=4, num_inference_steps=1, between_frames="latest"), estimator.window_cfg)
+    steps = [moving_feed(s, i) for i in range(16)]
+    s.run(steps[-1].job, estimator)
+    late = [f for i in range(16, 19) for f in moving_feed(s, i).estimates]
+    assert [f.source for f in late] == ["latest"] * 3
+    want = frames.head_from_headset([[0.03 * i, 0.0, 1.6] for i in (16, 17, 18)], np.tile([0, 0, 0, 1.0], (3, 1)))
+    np.testing.assert_allclose(np.stack([f.joints[15] for f in late]), want, atol=1e-4)
 
 
 def test_slerp_resampling_of_interactee():

@@ -88,6 +88,14 @@ def headset_pose_from_head(head_pos, head_rot, eye_offset=DEFAULT_EYE_OFFSET) ->
     return cam_pos, np_mat_to_quat_xyzw(cam_rot)
 
 
+def head_from_headset(cam_pos, cam_quat, eye_offset=DEFAULT_EYE_OFFSET) -> np.ndarray:
+    """The SMPL head joint's position (..., 3) under a worn headset at (cam_pos (..., 3), cam_quat (..., 4) xyzw): the
+    inverse of ``headset_pose_from_head``."""
+    forward, up = eye_offset
+    head_rot = np_quat_xyzw_to_mat(np.asarray(cam_quat, np.float64)) @ HEAD_TO_HEADSET.T
+    return np.asarray(cam_pos, np.float64) - head_rot @ np.array([0.0, up, forward])
+
+
 def head_forward(global_rots):
     """Unit forward vector (..., 3) of the head (joint 15's local +z) from global rotations (..., 24, 3, 3)."""
     return global_rots[..., HEAD, :, 2]

@@ -79,7 +79,7 @@ def _quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
     angle = 2.0 * np.arctan2(n, q[..., 3:])
     small = n < 1e-9  # angle / sin(angle / 2) -> 2 / w
-    return q[..., :3] * np.where(small, 2.0 / q[..., 3:], angle / np.where(small, 1.0, n))
+    return q[..., :3] * np.where(small, 2.0 / np.where(small, q[..., 3:], 1.0), angle / np.where(small, 1.0, n))
 
 
 def np_aa_to_mat(aa) -> np.ndarray:

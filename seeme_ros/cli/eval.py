@@ -43,6 +43,14 @@ SAMPLING_OPTIONS = {
 }
 
 
+def _bool(v: str) -> bool:
+    if v.lower() in ("true", "1", "yes", "on"):
+        return True
+    if v.lower() in ("false", "0", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {v!r}")
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="seeme-eval", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -72,6 +80,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         meta = settings.spec(name)
         sampling.add_argument(*flags, dest=name, type=settings.field_type(name), default=settings.default(name),
                               metavar="N", help=f"{meta['description']} (default {settings.default(name)})")
+    sampling.add_argument("--head-anchor", dest="head_anchor", default=settings.default("head_anchor"),
+                          type=_bool, metavar="true|false",
+                          help=f"{settings.spec('head_anchor')['description']} (default "
+                               f"{str(settings.default('head_anchor')).lower()})")  # fmt: skip
     p.add_argument("--stride", type=int, default=0,
                    help="frames between windows (default: the window length, non-overlapping windows, as the paper "
                         "scores; the node's stride gives overlapping windows joined by blending)")
@@ -250,7 +262,8 @@ def main(argv=None) -> int:
     opts = EvalOptions(num_samples=args.num_samples,
                        steps=args.num_inference_steps or est.cfg.diffusion.sample_steps,
                        guidance=args.guidance_scale, seed=args.seed, stride=args.stride,
-                       warm_strength=args.warm_strength, blend_frames=args.blend_frames)  # fmt: skip
+                       warm_strength=args.warm_strength, blend_frames=args.blend_frames,
+                       head_anchor=args.head_anchor)  # fmt: skip
     result = evaluate(est, seqs, args.settings, opts, future_estimator=fut, future_unavailable=reason, source=source,
                       progress=not args.no_progress, mean_pose=mean_pose)  # fmt: skip
     result.results["notes"] = notes + [n for s in seqs for n in s.notes][:20]

@@ -82,7 +82,8 @@ def baseline_notes(doc: dict) -> list[str]:
 def console_summary(doc: dict) -> str:
     head = (f"checkpoint {doc['checkpoint']}  seed {doc['seed']}  source {doc['source']}  sequences {doc['sequences']}"
             f"  K={doc['num_samples']}  steps={doc['steps']}  guidance={doc['guidance']}  stride={doc['stride']}"
-            f"  warm_strength={doc.get('warm_strength')}  blend_frames={doc.get('blend_frames')}")  # fmt: skip
+            f"  warm_strength={doc.get('warm_strength')}  blend_frames={doc.get('blend_frames')}"
+            f"  head_anchor={doc.get('head_anchor')}")  # fmt: skip
     out = [head, "", settings_table(doc)]
     out += ["", *baseline_notes(doc)] if baseline_notes(doc) else []
     out += ["", *doc["warnings"]] if doc.get("warnings") else []

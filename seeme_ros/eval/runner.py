@@ -64,6 +64,7 @@ class EvalOptions:
     stride: int = 0  # 0: the window length F (non-overlapping windows, as the paper scores)
     warm_strength: float = settings.default("warm_strength")  # acts only when stride < F
     blend_frames: int = settings.default("blend_frames")  # acts only when stride < F
+    head_anchor: bool = settings.default("head_anchor")  # the estimated head follows the headset pose
 
 
 @dataclass
@@ -151,6 +152,7 @@ def score_sequence(estimator, inputs: EvalInputs, setting: str, opts: EvalOption
         seed=opts.seed, use_scene=cond.scene, use_interactee=cond.interactee, use_camera=cond.camera,
         publish_samples=K > 1,
         warm_strength=0.0 if setting == "mean_pose" else opts.warm_strength, blend_frames=opts.blend_frames,
+        head_anchor=opts.head_anchor,
     )  # fmt: skip
     period = 1e9 / inputs.fps
     lookahead = int(round(estimator.window_cfg.interactee_offset * period)) if setting == "future" else 0
@@ -263,6 +265,7 @@ def evaluate(estimator, sequences: list[EvalInputs], settings=MODEL_SETTINGS, op
         "stride": int(opts.stride or estimator.window_cfg.frames),
         "warm_strength": float(opts.warm_strength),
         "blend_frames": int(opts.blend_frames),
+        "head_anchor": bool(opts.head_anchor),
         "baselines": {a: {"setting": s, "description": d} for s, (a, d) in BASELINES.items()},
         "settings": {},
     }

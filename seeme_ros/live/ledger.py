@@ -20,6 +20,7 @@ import numpy as np
 
 from seeme_ros.body.params import SmplSequence
 from seeme_ros.body.rotations import np_aa_to_mat, np_mat_to_aa
+from seeme_ros.body.skeleton import HEAD
 
 EXTRAPOLATE_EXTRA = 2  # between_frames="latest": extrapolate at most stride + this many frames past a window, then hold
 
@@ -102,7 +103,8 @@ class Ledger:
     def published(self, idx: int) -> bool:
         return idx <= self.last_published or idx in self.early
 
-    def claim_through(self, frames_: list[tuple[int, int, float]], idx: int, stride: int) -> list[FrameEstimate]:
+    def claim_through(self, frames_: list[tuple[int, int, float]], idx: int, stride: int,
+                      head_at=None) -> list[FrameEstimate]:  # fmt: skip
         """Frame ``idx`` and every earlier unpublished frame after the latest window's last frame, in stamp order,
         from the latest window (``claim_from_latest``); ``frames_`` holds (index, stamp_ns, arrival) of the buffered
         frames. Claiming the earlier ones too keeps publication in stamp order: a frame whose window still runs (or
@@ -114,19 +116,23 @@ class Ledger:
         out = []
         for i, stamp, arrival in frames_:
             if lo < i <= idx and i not in self.early:
-                out.append(self.claim_from_latest(i, stamp, arrival, stride))
+                out.append(self.claim_from_latest(i, stamp, arrival, stride, head_at))
         return out
 
-    def claim_from_latest(self, idx: int, stamp_ns: int, arrival: float, stride: int) -> FrameEstimate | None:
-        """Frame ``idx`` from the latest window's last frame: pose held, translation (and joints) moved by the last
-        velocity times the frames since, at most stride + EXTRAPOLATE_EXTRA (``hold_extend``'s rule, without FK).
-        Marks the frame published; None when there is no window yet or the frame is published already."""
+    def claim_from_latest(self, idx: int, stamp_ns: int, arrival: float, stride: int,
+                          head_at=None) -> FrameEstimate | None:  # fmt: skip
+        """Frame ``idx`` from the latest window's last frame: pose held, translation (and joints) moved so that the
+        head sits at ``head_at(stamp_ns)`` (head anchoring: where the headset pose at that stamp puts it), or, when
+        that is None (no anchoring, no pose yet), by the last velocity times the frames since, at most stride +
+        EXTRAPOLATE_EXTRA (``hold_extend``'s rule, without FK). Marks the frame published; None when there is no
+        window yet or the frame is published already."""
         lt = self.latest
         if lt is None or idx <= lt.frame.index or self.published(idx):
             return None
         k = min(idx - lt.frame.index, stride + EXTRAPOLATE_EXTRA)
-        d = lt.velocity * np.float32(k)
         src = lt.frame
+        head = head_at(stamp_ns) if head_at is not None else None
+        d = lt.velocity * np.float32(k) if head is None else (head - src.joints[HEAD]).astype(np.float32)
         s = src.smpl
         smpl = SmplSequence(s.global_orient, s.body_pose, s.transl + d, s.betas, s.gender)
         samples = None

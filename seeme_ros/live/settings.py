@@ -274,6 +274,25 @@ class LiveSettings:
         True,
         float_range=(0.0, 1.0),
     )
+    head_anchor: bool = _spec(
+        "head_anchor",
+        "Shift each frame's estimated body so that its head joint sits where the headset pose puts the wearer's head "
+        "(the headset is worn: head = headset position minus the eye offset, headset_eye_forward / headset_eye_up, "
+        "in the head's frame); only while the headset is tracked. false = the model's own translation (the paper's).",
+        True,
+    )
+    headset_eye_forward: float = _spec(
+        "headset_eye_forward",
+        "Headset origin ahead of the SMPL head joint (m, along the head's forward axis), for head_anchor.",
+        True,
+        float_range=(-0.5, 0.5),
+    )
+    headset_eye_up: float = _spec(
+        "headset_eye_up",
+        "Headset origin above the SMPL head joint (m, along the head's up axis), for head_anchor.",
+        True,
+        float_range=(-0.5, 0.5),
+    )
     blend_frames: int = _spec(
         "blend_frames",
         "Frames over which a window boundary offset is blended out (0 = off).",

@@ -30,6 +30,11 @@ Inputs between frames: see ``live.inputs`` (resampling, coverage, frames of the 
 all the camera is static at the world origin (``pose_mode == "static"``). With no observed interactee frame, or the
 newest sample older than ``interactee_timeout`` at the window's last frame, the window runs without the interactee.
 
+Head anchoring (``head_anchor``). The wearer wears the headset, so while the headset is tracked each frame's
+estimate is shifted rigidly so that its head joint sits where the headset pose puts the head
+(``body.frames.head_from_headset``, the headset eye offset); poses and rotations are unchanged, and the shift comes
+after boundary blending, so every published head is on the track.
+
 Continuity between windows. (1) Warm start (``warm_strength`` > 0): the previous window's estimate, moved into the new
 canonical frame and extended by holding its last pose, is encoded (``Estimator.encode_motion``) and passed as
 ``warm_start``. (2) Boundary blending (``live.ledger.blend``).
@@ -46,6 +51,7 @@ import numpy as np
 
 from seeme_ros.body import fk, frames
 from seeme_ros.body.params import SmplSequence
+from seeme_ros.body.skeleton import HEAD
 from seeme_ros.live import governor, inputs, scene, selection, worker
 from seeme_ros.live.clock import FrameGate
 from seeme_ros.live.inputs import NS, BodyTimelines, BodyTrack, Poses, PoseTimeline
@@ -329,10 +335,21 @@ class WindowStream:
             return self._claim(job.indices[-1])
 
     def _claim(self, idx: int) -> list[FrameEstimate]:
-        est = self._ledger.claim_through(list(self._frames), idx, self.stride)
+        head_at = self._anchored_head if self.cfg.head_anchor else None
+        est = self._ledger.claim_through(list(self._frames), idx, self.stride, head_at)
         self.counters.frames_published += len(est)
         self.counters.frames_from_latest += len(est)
         return est
+
+    def _anchored_head(self, stamp_ns: int):
+        """(lock held) Where the headset pose puts the wearer's head at ``stamp_ns`` (head anchoring of the frames
+        published from the latest window), or None without a pose at or after that stamp (then the velocity
+        extrapolates) or one within ``pose_timeout`` before it."""
+        poses = self._poses.snapshot(stamp_ns)
+        if poses is None or poses.times[-1] < stamp_ns or (stamp_ns - poses.times[0]) / NS > self.cfg.pose_timeout:
+            return None
+        p, q = poses.at(np.asarray([stamp_ns], np.int64))
+        return frames.head_from_headset(p[0], q[0], (self.cfg.headset_eye_forward, self.cfg.headset_eye_up))
 
     def push_pose(self, stamp_ns: int, position, quat_xyzw) -> bool:
         """Headset pose in the world frame. Out-of-order samples are inserted in place; duplicates ignored."""
@@ -419,6 +436,21 @@ class WindowStream:
                                            res, valid))  # fmt: skip
         return out
 
+    def _head_anchor(self, est, win: WindowInputs, world: SmplSequence, joints, k0: int, cam_pos, cam_quat,
+                     pose_mode: str):  # fmt: skip
+        """(F, 3) world shift per frame that puts the estimate's head joint where the headset pose puts the wearer's
+        head (``head_anchor``, only while the headset is tracked), else None. ``joints``: the window's final joints
+        from frame ``k0`` on (earlier frames are not blended: their head is the estimator's)."""
+        if not self.cfg.head_anchor or pose_mode != "tracked":
+            return None
+        if est.mean_rotations is not None:  # the estimator's FK of the mean, moved rigidly into the world
+            head = np.asarray(est.mean_joints[:, HEAD], np.float64) @ win.R.T + win.origin
+        else:
+            head = fk.sequence_joints(world, self.body_model)[0][:, HEAD].astype(np.float64)
+        head[k0:] = joints[:, HEAD]
+        target = frames.head_from_headset(cam_pos, cam_quat, (self.cfg.headset_eye_forward, self.cfg.headset_eye_up))
+        return (target - head).astype(np.float32)
+
     def _warm_start(self, estimator, job: WindowJob, win: WindowInputs, previous):
         if self.cfg.warm_strength <= 0 or previous is None:
             return None
@@ -487,10 +519,20 @@ class WindowStream:
             lo, hi = max(start + 1, k0), min(F, start + 1 + self.cfg.blend_frames)
             if lo < hi:
                 joints[lo - k0 : hi - k0], rots[lo - k0 : hi - k0] = fk.sequence_joints(world[lo:hi], self.body_model)
+        # the head follows the headset (after blending, so the published head is exactly there): one rigid shift
+        # per frame of the parameters and the joints; rotations are unchanged
+        shift = self._head_anchor(est, win, world, joints, k0, cam_pos, cam_quat, pose_mode)
+        if shift is not None:
+            world = world.copy()
+            world.transl = (world.transl + shift).astype(np.float32)
+            joints = joints + shift[k0:, None]
+            raw = world
         std = est.joint_std if np.size(est.joint_std) else None
         samples_world = None
         if self.cfg.publish_samples and est.joints.shape[0] > 1:
             samples_world = self._samples_world(est, win)
+            if shift is not None:
+                samples_world.transl = (samples_world.transl + shift[None]).astype(np.float32)
 
         def frame(k: int) -> FrameEstimate:
             return FrameEstimate(
