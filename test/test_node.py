@@ -187,6 +187,8 @@ def test_every_frame_gets_one_estimate(harness):
     n_latest = int(d["frames published from the latest window"])
     n_window = int(d["frames published by their own window"])
     assert n_latest > 0 and n_window > 0 and n_latest + n_window == int(d["frames published"])
+    # trigger frames whose window missed frame_deadline (default 20 ms) left from the latest window: among those
+    assert 0 <= int(d["frames overdue"]) <= min(n_latest, core.deadline.fired)  # the report may be older
     assert d["clock"] == "image" and d["headset pose"] == "tracked" and d["window fill"] == "1.00"
     assert float(d["rate image (Hz)"]) > 10
 
