@@ -9,6 +9,10 @@ data:
   noise_variants: 2
   cache_dir: ""
   synthetic_config: ""
+  real_motion:            # real-motion-world episodes, as the denoiser stage (--real-fraction / --real-datasets);
+    fraction: 0.0         # distil a teacher on its own mix: its metadata's data.real_motion
+    datasets: [reactidle]
+    cache_root: ""
 steps: 4000
 batch_size: 128
 lr: 1.0e-4

@@ -24,7 +24,7 @@ from dataclasses import replace
 import torch
 
 from seeme_ros.config import ConfigError, load_dataclass, load_yaml
-from seeme_ros.train.config import TrainConfig
+from seeme_ros.train.config import TrainConfig, add_real_motion_arguments, real_motion_flags
 from seeme_ros.train.loop import STAGES, RunOptions, TrainError, train
 
 
@@ -38,8 +38,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, help="number of training episodes")
     p.add_argument("--val-episodes", type=int, help="number of validation episodes")
     p.add_argument("--cache-dir", help="episode cache directory ('' = none)")
-    p.add_argument("--real-fraction", type=float, help="share of real-motion episodes (data.real_motion.fraction)")
-    p.add_argument("--real-datasets", help="comma-separated motion-cache datasets (data.real_motion.datasets)")
+    add_real_motion_arguments(p)
     p.add_argument("--init", help="fine-tune: start the trained part from this checkpoint directory (init_dir)")
     p.add_argument("--out", required=True, help="output directory (checkpoint, log.csv, TensorBoard events)")
     p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
@@ -79,16 +78,7 @@ def build_config(args) -> tuple[TrainConfig, dict]:
                 data = replace(data, **{key: v})
             else:
                 optim = replace(optim, **{key: v})
-    real = data.real_motion
-    if args.real_fraction is not None:
-        if not 0.0 <= args.real_fraction <= 1.0:
-            raise ConfigError(f"--real-fraction must be in [0, 1], got {args.real_fraction}")
-        overrides["data.real_motion.fraction"] = args.real_fraction
-        real = replace(real, fraction=args.real_fraction)
-    if args.real_datasets is not None:
-        names = tuple(n for n in args.real_datasets.split(",") if n)
-        overrides["data.real_motion.datasets"] = list(names)
-        real = replace(real, datasets=names)
+    real = real_motion_flags(data.real_motion, args, overrides)
     cfg = replace(cfg, data=replace(data, real_motion=real), optim=optim)
     if args.init:
         overrides["init_dir"] = args.init

@@ -3,11 +3,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from seeme_ros.config import ConfigError
-from seeme_ros.data.windows import DataConfig
+from seeme_ros.data.windows import DataConfig, RealMotionMix
 from seeme_ros.model import ModelConfig
 
 
@@ -86,3 +86,23 @@ def denoiser_model_config(vae_cfg: ModelConfig, name: str) -> ModelConfig:
     if mism:
         raise ConfigError(f"model config {name!r} does not match the VAE checkpoint in: {', '.join(mism)}")
     return cfg
+
+
+def add_real_motion_arguments(p) -> None:
+    """--real-fraction / --real-datasets (data.real_motion) of `seeme-train <stage>` and `seeme-train distill`."""
+    p.add_argument("--real-fraction", type=float, help="share of real-motion episodes (data.real_motion.fraction)")
+    p.add_argument("--real-datasets", help="comma-separated motion-cache datasets (data.real_motion.datasets)")
+
+
+def real_motion_flags(real: RealMotionMix, args, overrides: dict) -> RealMotionMix:
+    """`real` with the command line's --real-fraction / --real-datasets applied (recorded in `overrides`)."""
+    if args.real_fraction is not None:
+        if not 0.0 <= args.real_fraction <= 1.0:
+            raise ConfigError(f"--real-fraction must be in [0, 1], got {args.real_fraction}")
+        overrides["data.real_motion.fraction"] = args.real_fraction
+        real = replace(real, fraction=args.real_fraction)
+    if args.real_datasets is not None:
+        names = tuple(n for n in args.real_datasets.split(",") if n)
+        overrides["data.real_motion.datasets"] = list(names)
+        real = replace(real, datasets=names)
+    return real

@@ -16,7 +16,10 @@ Conditions (interactee posterior sample, scene, headset trajectory) and their pe
 denoiser stage, so one student serves full / no_interactee / no_scene / unconditional estimation. The VAE and the
 statistics are copied from the teacher; the checkpoint's config says `diffusion.sampler: lcm`, which the estimator
 follows (multistep consistency sampling, model/sampling.py) without its callers knowing. Data: windows of the
-synthetic world's train split (data/windows.py), as in the denoiser stage.
+synthetic world's train split (data/windows.py), as in the denoiser stage, mixed with real-motion-world episodes
+when `data.real_motion.fraction` > 0 (`--real-fraction` / `--real-datasets`, the denoiser stage's code): distil a
+teacher on its own mix (its metadata's `data.real_motion`). The student's metadata carries the data licences of the
+teacher and of the motion it was distilled on.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ from seeme_ros.model.checkpoint import (
 from seeme_ros.model.denoiser import ConditionInputs
 from seeme_ros.model.diffusion import LatentDiffusion
 from seeme_ros.model.sampling import consistency_boundary, lcm_origin_timesteps
+from seeme_ros.train.config import add_real_motion_arguments, real_motion_flags
+from seeme_ros.train.loop import TrainError, data_licences, load_real_motion, real_motion_metadata
 
 
 @dataclass(frozen=True)
@@ -187,6 +192,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int)
     p.add_argument("--lr", type=float)
     p.add_argument("--cache-dir", help="episode cache directory")
+    add_real_motion_arguments(p)
+    p.add_argument("--w-min", type=float, help="smallest guidance scale trained on (w_min)")
+    p.add_argument("--w-max", type=float, help="largest guidance scale trained on (w_max)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
@@ -195,7 +203,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def build_config(args) -> tuple[DistillConfig, dict]:
     cfg = load_dataclass(DistillConfig, load_yaml(args.config), "distill")
     overrides = {}
-    for flag, key in (("teacher", "teacher"), ("steps", "steps"), ("batch_size", "batch_size"), ("lr", "lr")):
+    for flag, key in (("teacher", "teacher"), ("steps", "steps"), ("batch_size", "batch_size"), ("lr", "lr"),
+                      ("w_min", "w_min"), ("w_max", "w_max")):  # fmt: skip
         v = getattr(args, flag)
         if v is not None:
             overrides[key] = v
@@ -205,6 +214,9 @@ def build_config(args) -> tuple[DistillConfig, dict]:
         if v is not None:
             overrides[f"data.{key}"] = v
             cfg = replace(cfg, data=replace(cfg.data, **{key: v}))
+    cfg = replace(cfg, data=replace(cfg.data, real_motion=real_motion_flags(cfg.data.real_motion, args, overrides)))
+    if not 1.0 <= cfg.w_min <= cfg.w_max:
+        raise ConfigError(f"guidance range must satisfy 1 <= w_min <= w_max, got [{cfg.w_min}, {cfg.w_max}]")
     return cfg, overrides
 
 
@@ -240,7 +252,19 @@ def run(args) -> int:
     # ---- data (the denoiser stage's windows; latents from the frozen VAE) --------------------------------------
     t0 = time.time()
     gen_cfg = synthetic_config(cfg.data.synthetic_config)
-    eps = load_episodes("train", cfg.data.episodes, gen_cfg, cfg.data.cache_dir, progress=not args.no_progress)
+    mix = cfg.data.real_motion
+    taught = (tmeta.get("data") or {}).get("real_motion") or {}
+    same_sets = list(taught.get("datasets") or []) == list(mix.datasets)
+    if taught.get("fraction", 0.0) != mix.fraction or (mix.fraction > 0 and not same_sets):
+        say(f"note: the teacher was trained on real-motion fraction {taught.get('fraction', 0.0)} of "
+            f"{taught.get('datasets', [])}, this run uses {mix.fraction} of {list(mix.datasets)}")  # fmt: skip
+    try:
+        library = load_real_motion(mix, say)
+    except TrainError as e:
+        print(f"seeme-train distill: {e}", file=sys.stderr)
+        return 2
+    eps = load_episodes("train", cfg.data.episodes, gen_cfg, cfg.data.cache_dir, progress=not args.no_progress,
+                        real=mix, library=library)  # fmt: skip
     ws = build_windows(eps, teacher.cfg.window, cfg.data.stride, cfg.data.noise_variants, gen_cfg, seed=args.seed)
     wearer_mu, _ = _encode(teacher, ws.wearer_orient, ws.wearer_pose, ws.wearer_transl)
     inter = [_encode(teacher, ws.inter_orient[v], ws.inter_pose[v], ws.inter_transl[v]) for v in range(ws.variants)]
@@ -256,6 +280,7 @@ def run(args) -> int:
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=0.0)
 
     commit = git_commit()  # the source this run started from (HEAD may move while it trains)
+    licences = data_licences(mix, library, tmeta)  # the teacher's and this run's data
 
     def metadata(step: int, loss: float) -> dict:
         return {
@@ -275,7 +300,9 @@ def run(args) -> int:
                 "train_windows": len(ws),
                 "stride": cfg.data.stride,
                 "noise_variants": cfg.data.noise_variants,
+                "real_motion": real_motion_metadata(mix, library, cfg.data.episodes),
             },  # fmt: skip
+            "data_licences": licences,
             "seed": args.seed,
             "step": step,
             "metrics": {"train/consistency_loss": loss},

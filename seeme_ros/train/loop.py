@@ -248,6 +248,42 @@ def _licences(mix) -> dict:
     return {d: {"licence": rm.dataset(d).licence, "citation": rm.dataset(d).citation} for d in mix.datasets}
 
 
+def load_real_motion(mix, say=print):
+    """The ClipLibrary of `mix`'s train clips, or None when `mix.fraction` is 0 (``TrainError`` when unusable)."""
+    if mix.fraction <= 0:
+        return None
+    try:
+        library, clip_ids = real_motion_library(mix)
+    except (ValueError, OSError) as e:
+        raise TrainError(f"data.real_motion: {e}") from e
+    say(f"real motion: fraction {mix.fraction}, {len(clip_ids)} train clips of {list(mix.datasets)} "
+        f"({library.count('idle')} idle, {library.count('gesture')} gesture)")  # fmt: skip
+    return library
+
+
+def real_motion_metadata(mix, library, episodes: int) -> dict:
+    """`data.real_motion` of a checkpoint's metadata: the mix, its clips and episodes and their licences."""
+    return {
+        "fraction": mix.fraction,
+        "datasets": list(mix.datasets),
+        "train_clips": len(library.clips) if library is not None else 0,
+        "real_episodes": sum(is_real_index(k, mix.fraction) for k in range(episodes)),
+        "licences": _licences(mix) if library is not None else {},
+    }
+
+
+def data_licences(mix, library, start_meta: dict | None) -> dict:
+    """`data_licences` of a checkpoint's metadata: the synthetic data, the real-motion datasets trained on here and
+    those inherited from the checkpoint the weights start from (`start_meta`: its metadata, or None)."""
+    own = _licences(mix) if library is not None else {}
+    inherited = {}
+    if start_meta:
+        inherited = dict(((start_meta.get("data") or {}).get("real_motion") or {}).get("licences") or {})
+        inherited.update((start_meta.get("data_licences") or {}).get("datasets") or {})
+    datasets = {"synthetic": {"licence": "this package's", "citation": "seeme_ros.data.synthetic"}, **inherited, **own}
+    return {"datasets": datasets, "non_commercial": any("-NC" in d["licence"] for d in datasets.values())}
+
+
 # ---- the loop ----------------------------------------------------------------------------------------------------
 
 
@@ -313,14 +349,7 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
     gen_cfg = synthetic_config(cfg.data.synthetic_config)
     t0 = time.time()
     mix = cfg.data.real_motion
-    library = None
-    if mix.fraction > 0:
-        try:
-            library, clip_ids = real_motion_library(mix)
-        except (ValueError, OSError) as e:
-            raise TrainError(f"data.real_motion: {e}") from e
-        say(f"real motion: fraction {mix.fraction}, {len(clip_ids)} train clips of {list(mix.datasets)} "
-            f"({library.count('idle')} idle, {library.count('gesture')} gesture)")  # fmt: skip
+    library = load_real_motion(mix, say)
     train_eps = load_episodes("train", cfg.data.episodes, gen_cfg, cfg.data.cache_dir, progress=main_proc,
                               real=mix, library=library)  # fmt: skip
     val_eps = load_episodes("val", cfg.data.val_episodes, gen_cfg, cfg.data.cache_dir, progress=main_proc,
@@ -377,14 +406,7 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
             say("tensorboard not installed: CSV log only")
 
     # licences of the motion data these weights (and, for the denoiser, its VAE) were trained on
-    own = _licences(mix) if library is not None else {}
-    inherited = {}
-    if start_meta:
-        inherited = dict(((start_meta.get("data") or {}).get("real_motion") or {}).get("licences") or {})
-        inherited.update((start_meta.get("data_licences") or {}).get("datasets") or {})
-    datasets = {"synthetic": {"licence": "this package's", "citation": "seeme_ros.data.synthetic"}, **inherited, **own}
-    data_licences = {"datasets": datasets,
-                     "non_commercial": any("-NC" in d["licence"] for d in datasets.values())}  # fmt: skip
+    licences = data_licences(mix, library, start_meta)
 
     def metadata(metrics: dict) -> dict:
         return {
@@ -394,13 +416,7 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
                 "val_episodes": cfg.data.val_episodes,
                 "train_windows": len(train_ws),
                 "stride": cfg.data.stride,
-                "real_motion": {
-                    "fraction": mix.fraction,
-                    "datasets": list(mix.datasets),
-                    "train_clips": len(library.clips) if library is not None else 0,
-                    "real_episodes": sum(is_real_index(k, mix.fraction) for k in range(cfg.data.episodes)),
-                    "licences": _licences(mix) if library is not None else {},
-                },
+                "real_motion": real_motion_metadata(mix, library, cfg.data.episodes),
                 "generator_config": to_dict(gen_cfg) if hasattr(gen_cfg, "__dataclass_fields__") else repr(gen_cfg),
             },
             "git_commit": git_commit(),
@@ -411,7 +427,7 @@ def train(cfg: TrainConfig, run: RunOptions, overrides: dict | None = None) -> i
             "metrics": metrics,
             "vae": {"dir": str(cfg.vae_dir), "metadata_step": start_meta.get("step")} if start_meta else None,
             "init": str(cfg.init_dir) or None,
-            "data_licences": data_licences,
+            "data_licences": licences,
             "parameters": {
                 "vae": count_parameters(model.vae),
                 "denoiser": count_parameters(model.denoiser) if model.denoiser is not None else 0,
