@@ -153,3 +153,43 @@ def test_seeme_eval_real_motion_scores_only_the_held_out_real_frames(cache, tmp_
     assert full["windows"] > 0 and full["frames_without_ground_truth"] > 0  # procedural frames are not scored
     assert any("held-out clips" in n and "2 of 2 episodes" in n for n in doc["notes"])
     assert eval_cli.main([*argv[:2], "bandai", *argv[3:]]) == 2  # no held-out Bandai clip in this cache
+
+
+def test_distill_a_real_motion_teacher_on_its_mix(cache, tmp_path, monkeypatch, capsys):
+    """`seeme-train distill --real-fraction --real-datasets`: a real distillation of the shipped real-motion camera
+    teacher on a mix with real-motion episodes; the student keeps the camera conditioning and its metadata carries
+    the teacher's data licences and those of the motion it was distilled on."""
+    import json
+
+    from seeme_ros.cli import train as train_cli
+    from seeme_ros.model.checkpoint import SHIPPED, checkpoint_id, load_checkpoint
+
+    root, _ = cache
+    xdg = tmp_path / "xdg"
+    (xdg / "seeme_ros").mkdir(parents=True)
+    (xdg / "seeme_ros" / "motion").symlink_to(root)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(xdg))
+    teacher = SHIPPED / "real_camera_commercial"
+    out = tmp_path / "lcm"
+    argv = ["distill", "--teacher", str(teacher), "--out", str(out), "--steps", "3", "--episodes", "2",
+            "--batch-size", "16", "--real-fraction", "0.5", "--real-datasets", "bandai", "--threads", "1",
+            "--no-progress"]  # fmt: skip
+    assert train_cli.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "real motion: fraction 0.5, 2 train clips of ['bandai']" in text and "done: 3 steps" in text
+    assert "note: the teacher was trained on real-motion fraction 0.5 of ['reactidle']" in text
+    student, meta = load_checkpoint(out)
+    assert student.cfg.window.use_camera_trajectory and student.cfg.denoiser.guidance_embedding
+    assert meta["teacher"]["checkpoint_id"] == checkpoint_id(teacher)
+    rm = meta["data"]["real_motion"]
+    assert rm["datasets"] == ["bandai"] and rm["train_clips"] == 2 and rm["real_episodes"] == 1
+    assert rm["licences"]["bandai"]["licence"] == "CC-BY-NC-4.0"
+    lic = meta["data_licences"]
+    assert lic["datasets"]["reactidle"]["licence"] == "MIT"  # inherited from the teacher
+    assert set(lic["datasets"]) == {"synthetic", "reactidle", "bandai"} and lic["non_commercial"] is True
+    assert json.loads((out / "metadata.json").read_text())["overrides"]["data.real_motion.datasets"] == ["bandai"]
+    # the fixture cache has no ReActIdle train clip (003 is held out); a bad guidance range is a user error too
+    assert train_cli.main([*argv[:-7], "--real-fraction", "0.5", "--real-datasets", "reactidle"]) == 2
+    assert "no usable train clip" in capsys.readouterr().err
+    assert train_cli.main([*argv, "--w-min", "3", "--w-max", "2"]) == 2
+    assert "1 <= w_min <= w_max" in capsys.readouterr().err
