@@ -99,14 +99,19 @@ def test_distill_rejects_a_bad_teacher(tmp_path, capsys):
     assert rc == 2 and "checkpoint directory not found" in capsys.readouterr().err
 
 
-def test_shipped_distilled_checkpoint():
-    """checkpoints/default_lcm: the consistency student of checkpoints/default, sampled in its own few steps."""
-    d = DEFAULT_CHECKPOINT.parent / "default_lcm"
+@pytest.mark.parametrize("student,teacher", [("default_lcm", "default"), ("camera_lcm", "real_camera_commercial")])
+def test_shipped_distilled_checkpoint(student, teacher):
+    """checkpoints/default_lcm (of checkpoints/default) and camera_lcm (of real_camera_commercial, headset-trajectory
+    conditioning): consistency students sampled in their own few steps, with their teacher's data licences."""
+    d, t = DEFAULT_CHECKPOINT.parent / student, DEFAULT_CHECKPOINT.parent / teacher
     est = Estimator.from_checkpoint(d)
     assert est.consistency and est.cfg.denoiser.guidance_embedding
-    assert est.metadata["teacher"]["checkpoint_id"] == checkpoint_id(DEFAULT_CHECKPOINT)
-    teacher_cfg = load_checkpoint(DEFAULT_CHECKPOINT)[0].cfg
+    assert est.metadata["teacher"]["checkpoint_id"] == checkpoint_id(t)
+    teacher_model, teacher_meta = load_checkpoint(t)
+    teacher_cfg = teacher_model.cfg
     assert est.cfg.vae == teacher_cfg.vae and est.cfg.window == teacher_cfg.window  # same VAE and windows
+    if "data_licences" in teacher_meta:
+        assert est.metadata["data_licences"] == teacher_meta["data_licences"]
     assert sum(p.stat().st_size for p in d.iterdir()) < 8_000_000
     from test_engine import _window
 
