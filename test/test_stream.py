@@ -321,6 +321,10 @@ def test_head_anchor_puts_the_estimated_head_under_the_headset(estimator):
     assert [f.source for f in late] == ["latest"] * 3
     want = frames.head_from_headset([[0.03 * i, 0.0, 1.6] for i in (16, 17, 18)], np.tile([0, 0, 0, 1.0], (3, 1)))
     np.testing.assert_allclose(np.stack([f.joints[15] for f in late]), want, atol=1e-4)
+    # between two pose samples the headset pose is interpolated; past the newest one there is no anchor (extrapolate)
+    mid = s._anchored_head(T0 + 17 * DT_NS + DT_NS // 2)
+    np.testing.assert_allclose(mid, want[1] + [0.015, 0.0, 0.0], atol=1e-6)
+    assert s._anchored_head(T0 + 40 * DT_NS) is None
 
 
 def test_slerp_resampling_of_interactee():

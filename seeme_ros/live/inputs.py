@@ -155,6 +155,12 @@ class PoseTimeline:
             del self._t[: k - 1]
             del self._pose[: k - 1]
 
+    def exact(self, stamp_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(position, quaternion) of the sample stamped exactly ``stamp_ns``, if there is one (a driver that stamps
+        its pose like its image: no interpolation needed)."""
+        i = bisect.bisect_left(self._t, int(stamp_ns))
+        return self._pose[i] if i < len(self._t) and self._t[i] == int(stamp_ns) else None
+
     def snapshot(self, since_ns: int | None = None) -> Poses | None:
         """The samples from the last one at or before ``since_ns`` on (all without it): what one window needs."""
         if not self._t:

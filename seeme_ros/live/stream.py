@@ -345,11 +345,14 @@ class WindowStream:
         """(lock held) Where the headset pose puts the wearer's head at ``stamp_ns`` (head anchoring of the frames
         published from the latest window), or None without a pose at or after that stamp (then the velocity
         extrapolates) or one within ``pose_timeout`` before it."""
+        eye = (self.cfg.headset_eye_forward, self.cfg.headset_eye_up)
+        if (pose := self._poses.exact(stamp_ns)) is not None:  # the usual case: 20x cheaper than interpolating
+            return frames.head_from_headset(pose[0], pose[1], eye)
         poses = self._poses.snapshot(stamp_ns)
         if poses is None or poses.times[-1] < stamp_ns or (stamp_ns - poses.times[0]) / NS > self.cfg.pose_timeout:
             return None
         p, q = poses.at(np.asarray([stamp_ns], np.int64))
-        return frames.head_from_headset(p[0], q[0], (self.cfg.headset_eye_forward, self.cfg.headset_eye_up))
+        return frames.head_from_headset(p[0], q[0], eye)
 
     def push_pose(self, stamp_ns: int, position, quat_xyzw) -> bool:
         """Headset pose in the world frame. Out-of-order samples are inserted in place; duplicates ignored."""
