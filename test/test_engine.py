@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from seeme_ros.body.fk import fk_numpy, sequence_joints
-from seeme_ros.body.rotations import np_aa_to_mat
+from seeme_ros.body.rotations import nearest_rotation, np_aa_to_mat
 from seeme_ros.model.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
-from seeme_ros.model.engine import nearest_rotation, polar, unconverged
+from seeme_ros.model.engine import polar, unconverged
 from seeme_ros.model.estimator import Estimator
 from seeme_ros.sim.world import random_window
 

@@ -123,6 +123,14 @@ def np_sixd_to_mat(x) -> np.ndarray:
     return sixd_to_mat(torch.from_numpy(x.astype(np.float64))).numpy().astype(_out_dtype(x))
 
 
+def nearest_rotation(m: np.ndarray) -> np.ndarray:
+    """SVD projection of 3x3 matrices (..., 3, 3) onto SO(3) (determinant fixed to +1): the exact chordal-mean
+    projection, for the few means where ``polar`` does not converge."""
+    u, _, vt = np.linalg.svd(np.asarray(m, np.float64))
+    u[..., :, -1] *= np.sign(np.linalg.det(u @ vt))[..., None]
+    return (u @ vt).astype(m.dtype)
+
+
 def slerp_resample(times, rotvecs, new_times) -> np.ndarray:
     """Resample a rotation track at ``new_times`` by geodesic (SLERP) interpolation on SO(3).
 

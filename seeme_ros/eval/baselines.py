@@ -10,11 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-import torch
 
 from seeme_ros.body.fk import sequence_joints
 from seeme_ros.body.params import SmplSequence
-from seeme_ros.body.rotations import np_aa_to_mat, np_mat_to_aa, yaw_matrix
+from seeme_ros.body.rotations import nearest_rotation, np_aa_to_mat, np_mat_to_aa, yaw_matrix
 from seeme_ros.model.estimator import Estimate, SmplSamples
 from seeme_ros.window import WindowInputs
 
@@ -29,9 +28,7 @@ def _heading(root_mats: np.ndarray) -> np.ndarray:
 
 def _chordal_mean_np(mats: np.ndarray) -> np.ndarray:
     """(M, ..., 3, 3) -> (..., 3, 3) projection of the mean onto SO(3)."""
-    import roma
-
-    return roma.special_procrustes(torch.as_tensor(mats.mean(0), dtype=torch.float64)).numpy()
+    return nearest_rotation(np.asarray(mats, np.float64).mean(0))
 
 
 @dataclass

@@ -23,7 +23,7 @@ from seeme_ros.model import SeeMe
 from seeme_ros.model.features import NUM_ROT
 
 ENGINES = ("torch", "onnx")
-POLAR_ITERS = 4  # enough for the means of K nearby samples (measured); the rest go to nearest_rotation
+POLAR_ITERS = 4  # enough for the means of K nearby samples (measured); the rest go to body.rotations.nearest_rotation
 
 
 # ---- the graphs (nn.Module wrappers shared by both engines) -------------------------------------------------------
@@ -123,7 +123,7 @@ def polar(m: torch.Tensor, iters: int = POLAR_ITERS) -> torch.Tensor:
     """The rotation nearest (Frobenius) to each 3x3 matrix (..., 3, 3), the chordal mean's projection, by Newton's
     polar iteration X <- (X + X^-T) / 2 with X^-T from cofactors (elementwise ops only: it exports to ONNX, which has
     no SVD). Quadratic convergence for the means of nearby rotations; a near-singular or reflected mean (samples
-    spread over more than ~90 degrees) does not converge: ``nearest_rotation`` checks and repairs those."""
+    spread over more than ~90 degrees) does not converge: ``unconverged`` finds those and ``body.rotations.nearest_rotation`` repairs them."""
     x = m
     for _ in range(iters):
         a, b, c = x[..., 0, :], x[..., 1, :], x[..., 2, :]  # rows; the rows of cof(X) are cross products of rows
@@ -138,14 +138,6 @@ def unconverged(x: np.ndarray, tol: float = 1e-4) -> np.ndarray:
     """(...,) mask of the matrices of ``polar``'s output that are not rotations (float32 tolerance)."""
     err = np.abs(np.swapaxes(x, -1, -2) @ x - np.eye(3, dtype=x.dtype)).max((-1, -2))
     return (err > tol) | (np.linalg.det(x) < 0)
-
-
-def nearest_rotation(m: np.ndarray) -> np.ndarray:
-    """SVD projection of 3x3 matrices (..., 3, 3) onto SO(3) (determinant fixed to +1): the exact chordal-mean
-    projection, for the few means where ``polar`` does not converge."""
-    u, _, vt = np.linalg.svd(np.asarray(m, np.float64))
-    u[..., :, -1] *= np.sign(np.linalg.det(u @ vt))[..., None]
-    return (u @ vt).astype(m.dtype)
 
 
 def condition_graph(model: SeeMe, name: str) -> nn.Module:

@@ -17,11 +17,11 @@ import torch
 
 from seeme_ros.body.fk import BuiltinSkeleton, fk_numpy
 from seeme_ros.body.params import NUM_BETAS, SmplSequence
-from seeme_ros.body.rotations import np_mat_to_aa
+from seeme_ros.body.rotations import nearest_rotation, np_mat_to_aa
 from seeme_ros.model import SeeMe
 from seeme_ros.model.checkpoint import checkpoint_id, load_checkpoint, resolve
 from seeme_ros.model.diffusion import LatentDiffusion
-from seeme_ros.model.engine import ENGINES, TorchNets, nearest_rotation, unconverged
+from seeme_ros.model.engine import ENGINES, TorchNets, unconverged
 from seeme_ros.model.sampling import NumpySampler
 from seeme_ros.window import WindowInputs
 

@@ -49,16 +49,8 @@ from seeme_ros.model.checkpoint import (
 from seeme_ros.model.denoiser import ConditionInputs
 from seeme_ros.model.diffusion import LatentDiffusion
 from seeme_ros.model.sampling import consistency_boundary, lcm_origin_timesteps
-from seeme_ros.train.config import add_real_motion_arguments, real_motion_flags
+from seeme_ros.train.config import CondDropoutConfig, add_real_motion_arguments, real_motion_flags
 from seeme_ros.train.loop import TrainError, data_licences, load_real_motion, real_motion_metadata
-
-
-@dataclass(frozen=True)
-class DistillDropout:
-    interactee: float = 0.15
-    scene: float = 0.15
-    camera: float = 0.15
-    all: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -78,7 +70,7 @@ class DistillConfig:
     w_max: float = 5.0
     huber_c: float = 0.001
     sample_steps: int = 2  # the student checkpoint's default sampling steps (diffusion.sample_steps)
-    cond_dropout: DistillDropout = field(default_factory=DistillDropout)
+    cond_dropout: CondDropoutConfig = field(default_factory=CondDropoutConfig)  # the values: distill.yaml
     log_every: int = 50
     ckpt_every: int = 500
 
