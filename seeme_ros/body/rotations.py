@@ -49,7 +49,7 @@ def mat_to_quat_xyzw(mat: torch.Tensor) -> torch.Tensor:
 # scipy's Rotation (compiled, numpy in and out) rather than a torch round trip per call: these run per window on the
 # live path, where a torch call costs more in Python overhead than the math itself. Matrices must be rotations (up to
 # float32 rounding, e.g. products of rotations): they are not re-orthonormalised (``assume_valid``: scipy's check and
-# projection cost 6-14x the conversion, 0.17 vs 0.03 ms for 24 matrices).
+# projection cost 6-14x the conversion, 0.17 vs 0.03 ms for 24 matrices, AMD EPYC, load under 1).
 
 
 def _out_dtype(x: np.ndarray):

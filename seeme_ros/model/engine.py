@@ -123,7 +123,8 @@ def polar(m: torch.Tensor, iters: int = POLAR_ITERS) -> torch.Tensor:
     """The rotation nearest (Frobenius) to each 3x3 matrix (..., 3, 3), the chordal mean's projection, by Newton's
     polar iteration X <- (X + X^-T) / 2 with X^-T from cofactors (elementwise ops only: it exports to ONNX, which has
     no SVD). Quadratic convergence for the means of nearby rotations; a near-singular or reflected mean (samples
-    spread over more than ~90 degrees) does not converge: ``unconverged`` finds those and ``body.rotations.nearest_rotation`` repairs them."""
+    spread over more than ~90 degrees) does not converge: ``unconverged`` finds those and
+    ``body.rotations.nearest_rotation`` repairs them."""
     x = m
     for _ in range(iters):
         a, b, c = x[..., 0, :], x[..., 1, :], x[..., 2, :]  # rows; the rows of cof(X) are cross products of rows
