@@ -337,7 +337,8 @@ def test_record_interrupted_during_start_up_exits_cleanly(tmp_path):
                            env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     outcomes = []
     try:
-        # seconds after "starting"; None: 3 s after "recording to" (discovery done, messages recorded)
+        # seconds after "starting"; None: 6 s after "recording to" (discovery done, messages recorded; 3 s once
+        # recorded nothing in a fresh-clone CI run)
         when = [(0.0, signal.SIGINT), (0.1, signal.SIGINT), (0.25, signal.SIGTERM), (0.3, signal.SIGINT),
                 (0.6, signal.SIGINT), (1.0, signal.SIGINT), (None, signal.SIGINT)]  # fmt: skip
         for i, (delay, sig) in enumerate(when):
@@ -347,7 +348,7 @@ def test_record_interrupted_during_start_up_exits_cleanly(tmp_path):
             head = wait_for_line(rec, "seeme-record: starting")
             if delay is None:
                 head += wait_for_line(rec, "recording to")
-                time.sleep(3.0)
+                time.sleep(6.0)
             else:
                 time.sleep(delay)
             rec.send_signal(sig)
